@@ -1,11 +1,11 @@
 """Cost of the callback oracle path against the native JAX surrogate, per step.
 
-The ANF drop (``sixdof_jax/cases/anf_drop.toml``: 200 frozen-aero RK4 steps, ANF surrogate)
+The ANF drop (``sixdof_jax/data/cases/anf_drop.toml``: 200 frozen-aero RK4 steps, ANF surrogate)
 run two ways:
 
-* native: :class:`sixdof_jax.aero.Surrogate` — the coefficient model traced into the jitted
+* native: :class:`sixdof_jax.aero.surrogate.Surrogate` — the coefficient model traced into the jitted
   step (XLA fuses it with the equations of motion);
-* callback: :class:`sixdof_jax.bridge.Callback` around the numpy
+* callback: :class:`sixdof_jax.aero.callback.Callback` around the numpy
   :class:`oracles.surrogate_oracle.SurrogateOracle` — one ``jax.pure_callback`` per step
   (the path a CFD oracle takes), i.e. a host round trip per step.
 
@@ -33,10 +33,10 @@ import numpy as np
 import sixdof_jax  # noqa: F401  (x64)
 from oracles.interface import FlightCondition, OracleRequest
 from oracles.surrogate_oracle import SurrogateOracle
-from sixdof_jax.bridge import Callback
-from sixdof_jax.cases import load_case
-from sixdof_jax.integrate import propagate
-from sixdof_jax.state import State
+from sixdof_jax.aero.callback import Callback
+from sixdof_jax.io import load_case
+from sixdof_jax.core.integrate import propagate
+from sixdof_jax.core.state import State
 
 from _timing import median_time  # noqa: E402  (benchmarks/ is on sys.path)
 

@@ -33,14 +33,15 @@ import jax.numpy as jnp
 import numpy as np
 
 import sixdof_jax  # noqa: F401  (x64)
-from sixdof_jax.aero import DragCoefficient
-from sixdof_jax.batch import propagate_batch
-from sixdof_jax.atmosphere import Atmosphere, Wind
-from sixdof_jax.integrate import propagate
-from sixdof_jax.model import Model
-from sixdof_jax.planet import Planet
-from sixdof_jax.state import initial_state
-from sixdof_jax.vehicle import Vehicle
+from sixdof_jax.aero.models import DragCoefficient
+from sixdof_jax.batch.sharded import propagate_batch
+from sixdof_jax.env.atmosphere import Atmosphere
+from sixdof_jax.env.wind import NoWind
+from sixdof_jax.core.integrate import propagate
+from sixdof_jax.core.model import Model
+from sixdof_jax.env.planet import Planet
+from sixdof_jax.core.state import initial_state
+from sixdof_jax.core.vehicle import Vehicle
 
 from _timing import median_time  # noqa: E402  (benchmarks/ is on sys.path)
 
@@ -52,7 +53,7 @@ def nesc06():
     planet = Planet.wgs84()
     veh = Vehicle.create(m_kg=SLUG, I_B_kg_m2=[3.6 * SLUG * FT**2] * 3,
                          S_m2=0.1963495 * FT**2, L_m=0.5 * FT)
-    model = Model(vehicle=veh, planet=planet, atmosphere=Atmosphere.us76(), wind=Wind.none(),
+    model = Model(vehicle=veh, planet=planet, atmosphere=Atmosphere.us76(), wind=NoWind(),
                   aero=DragCoefficient(C_D=jnp.asarray(0.1)))
     x0 = initial_state(planet, lat=0.0, lon=0.0, alt=30000 * FT, v_NED=[0.0, 0.0, 0.0],
                        euler=[0.0, 0.0, 0.0], omega_B=[0.0, 0.0, 0.0])

@@ -5,7 +5,7 @@ The paper ran the ANF ballistic drop (Mach 2, standard sea level, zero angles an
 of 1e9 m and a gravitational constant chosen to keep the sea-level gravitational acceleration
 equal to the standard acceleration of gravity", against the FUN3D 6DOF Library's flat Earth.
 Here both sides are this propagator with the same ANF surrogate aero and constant sea-level air
-(``sixdof_jax/cases/anf_drop.toml`` and ``anf_drop_pseudo_flat.toml``), so what differs is only
+(``sixdof_jax/data/cases/anf_drop.toml`` and ``anf_drop_pseudo_flat.toml``), so what differs is only
 the planet: the errors below are curvature and round-off, nothing else.
 
 Error measures, per step n:
@@ -39,7 +39,7 @@ resolves ulp(1e9 m) = 1.2e-7 m. Each step adds a few 0.1 mm to the vertical comp
 to that grid, so the vertical displacement carries ~1e-7 m of accumulated rounding after a
 few steps, growing with R. This, not curvature, dominates |Δr| at 1e9 m; the downrange
 component (a small coordinate in ECI, resolved to 1e-14 m) shows the curvature term cleanly and
-scales as 1/R (``tests/test_oracles.py`` checks it at 1e9 and 4e9 m).
+scales as 1/R (``tests/aero/test_oracles.py`` checks it at 1e9 and 4e9 m).
 
     python benchmarks/cross_code_anf.py [--out out/cross_code] [--radii 1e9 4e9 1.6e10]
                                         [--alt-m 0]
@@ -55,11 +55,11 @@ import jax
 import numpy as np
 
 import sixdof_jax  # noqa: F401  (x64)
-from sixdof_jax.cases import load_case
-from sixdof_jax.integrate import propagate
-from sixdof_jax.planet import G0, Planet, R_VE
-from sixdof_jax.rotations import quat_to_dcm
-from sixdof_jax.state import geodetic, initial_state
+from sixdof_jax.io import load_case
+from sixdof_jax.core.integrate import propagate
+from sixdof_jax.env.planet import G0, Planet, R_VE
+from sixdof_jax.core.rotations import quat_to_dcm
+from sixdof_jax.core.state import geodetic, initial_state
 
 PAPER = {"displacement": (1e-8, 1e-7), "orientation": (1e-7, 1e-4)}
 

@@ -1,4 +1,4 @@
-"""What an aerodynamic oracle receives and returns (design section 5).
+"""What an aerodynamic oracle receives and returns (``docs/oracles.md``).
 
 numpy + standard library only. The JAX side builds these records from the vehicle state;
 an oracle (a surrogate, a table, a CFD wrapper) turns them into the six body-axis
@@ -15,6 +15,13 @@ from __future__ import annotations
 from typing import Any, NamedTuple, Optional, Protocol, runtime_checkable
 
 COEFFICIENT_NAMES = ("C_A", "C_Y", "C_N", "C_LL", "C_M", "C_LN")
+
+# Oracle status codes: the one definition, used by the oracle side and by the JAX side
+# (``sixdof_jax.aero.base`` re-exports them).
+STATUS_OK = 0  #: coefficients valid
+STATUS_OUT_OF_RANGE = 1  #: evaluated at a clamped condition (outside the model's range)
+STATUS_FAILED = 2  #: the oracle failed; the coefficients are not usable
+STATUS_NAMES = ("ok", "out_of_range", "failed")
 
 
 class FlightCondition(NamedTuple):
@@ -44,7 +51,7 @@ class OracleRequest(NamedTuple):
     """One step's question to an oracle (numpy values on the oracle side).
 
     ``pose`` is present when the propagator runs the CFD frame chain
-    (:func:`sixdof_jax.frames.cfd_pose`): a dict of arrays ``R_OF`` (3, 3), ``omega_rel_F``,
+    (:func:`sixdof_jax.cfd.frames.cfd_pose`): a dict of arrays ``R_OF`` (3, 3), ``omega_rel_F``,
     ``r_O``, ``r_g_O``, ``v_g_O`` (dimensional, SI) and their nondimensional ``*_nd``
     versions plus ``t_nd``. ``jets`` holds the plenum ratios ``PR``, ``TR`` (one entry per
     jet) when the vehicle has jets.
@@ -62,7 +69,7 @@ class OracleReply(NamedTuple):
     """An oracle's answer: the six coefficients in B about the CG, a status, diagnostics."""
 
     C: Any  #: (6,) ``(C_A, C_Y, C_N, C_LL, C_M, C_LN)``
-    status: int = 0  #: 0 ok, 1 evaluated out of range (clamped), 2 failed
+    status: int = STATUS_OK  #: one of the ``STATUS_*`` codes above
     diagnostics: Optional[dict] = None  #: e.g. CFD residual, iterations
 
 

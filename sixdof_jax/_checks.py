@@ -2,6 +2,7 @@
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def is_concrete(x) -> bool:
@@ -15,3 +16,11 @@ def vec3(name: str, x) -> jax.Array:
     if x.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got shape {x.shape}")
     return x
+
+
+def concrete_or_none(x):
+    """``x`` as a float numpy array, or None under tracing (values cannot be checked there)."""
+    try:
+        return np.asarray(x, dtype=float)
+    except jax.errors.JAXTypeError:
+        return None

@@ -7,11 +7,12 @@ import numpy as np
 
 import sixdof_jax  # noqa: F401  (x64)
 from sixdof_jax._pytree import pytree_dataclass
-from sixdof_jax.aero import _ok
-from sixdof_jax.atmosphere import Atmosphere, Wind
-from sixdof_jax.model import Model
-from sixdof_jax.planet import Planet
-from sixdof_jax.vehicle import Vehicle
+from sixdof_jax.aero.base import ok as _ok
+from sixdof_jax.env.atmosphere import Atmosphere
+from sixdof_jax.env.wind import NoWind
+from sixdof_jax.core.model import Model
+from sixdof_jax.env.planet import Planet
+from sixdof_jax.core.vehicle import Vehicle
 
 P_SL, T_SL = 101325.0, 288.15
 RHO_SL = P_SL / (287.05287 * T_SL)  # kg/m^3, ideal gas with the US76 R
@@ -43,7 +44,7 @@ def finner_vehicle():
 
 def flat_model(aero, vehicle=None, g0=9.80665):
     return Model(vehicle=vehicle or finner_vehicle(), planet=Planet.flat(g0_m_s2=g0),
-                 atmosphere=Atmosphere.constant(P_SL, T_SL), wind=Wind.none(), aero=aero,
+                 atmosphere=Atmosphere.constant(P_SL, T_SL), wind=NoWind(), aero=aero,
                  rates="inertial")
 
 

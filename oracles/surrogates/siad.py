@@ -1,6 +1,6 @@
 """SIAD ballistic-range model surrogate: a SYNTHETIC, representative blunt-body model.
 
-No published SIAD coefficients were at hand (DESIGN.md section 6). This model has the shape of
+No published SIAD coefficients were at hand (docs/design.md section 6). This model has the shape of
 a 70-degree sphere-cone entry body's aerodynamics, with magnitudes set so that shot 2643 of the
 seed paper (Ernst et al., Table 3) comes out right in its gross features: C_A near 1.4-1.5 at
 Mach 2-4, and with the kg*mm^2 inertia reading (I_yy = 2.11e-6 kg m^2) and d = 25 mm, a pitch
@@ -32,7 +32,7 @@ from oracles.surrogates import _interp
 GAMMA = 1.4  #: ratio of specific heats of the range air
 MACH_RANGE = (1.5, 4.5)  #: stated validity of this synthetic model (shots spanned Mach 2-4)
 ALPHA_T_MAX = math.radians(25.0)  #: beyond the paper's 18.4 deg amplitude, with margin
-D_M_DEFAULT = 0.025  #: reference diameter; not in the paper (DESIGN.md section 6)
+D_M_DEFAULT = 0.025  #: reference diameter; not in the paper (docs/design.md section 6)
 X_CG_OVER_D = 0.161  #: seed paper Table 2
 
 

@@ -1,0 +1,137 @@
+"""Batched propagation: ``vmap`` over trajectories, split over devices when there are several.
+
+:func:`propagate_batch` is ``jax.vmap(propagate)`` with the batch axis 0 of the initial states
+and of whichever model leaves you disperse. When JAX sees more than one device it also splits
+the batch across them with ``jax.shard_map`` (each device runs its share of the trajectories;
+the results agree with one device's to round-off). On a CPU, XLA runs one program on one thread, so to
+use several cores start Python with, e.g.::
+
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 python my_monte_carlo.py
+
+(the flag must be set before JAX initializes; ``benchmarks/bench_propagate.py
+--host-devices 2`` shows the effect).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
+
+from sixdof_jax.core.integrate import Trajectory, check_settings, propagate
+
+__all__ = ["propagate_batch"]
+
+
+def _is_axis(a):
+    return a is None or isinstance(a, int)
+
+
+def _full_axes(axes, tree):
+    """Expand an ``in_axes``-style prefix (None, 0 or a pytree of them) to one per leaf.
+
+    Returns the flat list of per-leaf axes, in ``jax.tree.leaves(tree)`` order.
+    """
+    if _is_axis(axes):
+        return [axes] * len(jax.tree.leaves(tree))
+    subtrees = jax.tree.leaves(axes, is_leaf=_is_axis)
+    parts = jax.tree.structure(axes, is_leaf=_is_axis).flatten_up_to(tree)
+    return [a for a, sub in zip(subtrees, parts) for _ in jax.tree.leaves(sub)]
+
+
+def _unflatten_like(tree, flat):
+    return jax.tree.unflatten(jax.tree.structure(tree), flat)
+
+
+def _batch_size(tree, axes):
+    sizes = {np.shape(x)[0] for x, a in zip(jax.tree.leaves(tree), axes) if a == 0}
+    if len(sizes) > 1:
+        raise ValueError(f"batched leaves disagree on the batch size: {sorted(sizes)}")
+    return sizes.pop() if sizes else None
+
+
+def _pad(tree, axes, n_pad):
+    """Repeat the last batch member ``n_pad`` times along axis 0 of the batched leaves."""
+    if n_pad == 0:
+        return tree
+    flat = [jnp.concatenate([x, jnp.repeat(x[-1:], n_pad, axis=0)]) if a == 0 else x
+            for x, a in zip(jax.tree.leaves(tree), axes)]
+    return _unflatten_like(tree, flat)
+
+
+def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None,
+                    **propagate_kwargs) -> Trajectory:
+    """Propagate a batch of trajectories.
+
+    Arguments:
+        model: a :class:`~sixdof_jax.core.model.Model`, with a leading batch axis on the leaves
+            that ``model_axes`` marks 0.
+        x0: initial states, batched along axis 0 where ``x0_axes`` is 0.
+        model_axes, x0_axes: ``jax.vmap``-style ``in_axes`` prefixes (``None``: shared by the
+            whole batch, ``0``: batched along axis 0). At least one leaf must be batched.
+        devices: the devices to split the batch over (default ``jax.devices()``); one device
+            means plain ``vmap``.
+        **propagate_kwargs: as for :func:`~sixdof_jax.core.integrate.propagate` (``dt``,
+            ``n_steps``, ...). Array-valued ones are shared by the batch.
+
+    Returns:
+        A :class:`~sixdof_jax.core.integrate.Trajectory` whose leaves have a leading batch axis.
+
+    Raises:
+        ValueError: when no leaf is batched, batch sizes disagree, or an axis other than
+            ``None``/``0`` is given.
+    """
+    m_axes, x_axes = _full_axes(model_axes, model), _full_axes(x0_axes, x0)
+    for a in m_axes + x_axes:
+        if a not in (None, 0):
+            raise ValueError(f"batch axes must be None or 0, got {a!r}")
+    sizes = {s for s in (_batch_size(model, m_axes), _batch_size(x0, x_axes)) if s is not None}
+    if not sizes:
+        raise ValueError("nothing is batched: give x0_axes=0 and/or model_axes with a 0 leaf")
+    if len(sizes) > 1:
+        raise ValueError(f"model and x0 batch sizes disagree: {sorted(sizes)}")
+    B = sizes.pop()
+    check_settings(**{k: propagate_kwargs[k] for k in ("dt", "n_steps", "save_every", "scheme")
+                      if k in propagate_kwargs})
+    static = {k: propagate_kwargs.pop(k) for k in _STATIC if k in propagate_kwargs}
+    dynamic = propagate_kwargs  # dt, t0, t_final, stop_alt_m: traced, shared by the batch
+    devices = tuple(jax.devices() if devices is None else devices)
+    n_pad = -B % len(devices)  # every device gets the same share
+    model, x0 = _pad(model, m_axes, n_pad), _pad(x0, x_axes, n_pad)
+    fn = _compiled(jax.tree.structure(model), tuple(m_axes), jax.tree.structure(x0),
+                   tuple(x_axes), tuple(sorted(static.items())), devices)
+    out = fn(model, x0, dynamic)
+    return jax.tree.map(lambda v: v[:B], out) if n_pad else out
+
+
+_STATIC = ("n_steps", "save_every", "scheme", "progress")
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
+    """The jitted batched program, built once per structure, axes, settings and devices."""
+    static = dict(static_items)
+
+    def run(m, x, dyn):
+        return propagate(m, x, **static, **dyn)
+
+    # per-leaf axes as pytrees: vmap reads None leaves of an in_axes tree as "broadcast"
+    batched = jax.vmap(run, in_axes=(m_def.unflatten(m_axes), x_def.unflatten(x_axes), None))
+    if len(devices) == 1:
+        return jax.jit(batched)
+    mesh = Mesh(np.array(devices), ("batch",))
+    spec = lambda a: PartitionSpec("batch") if a == 0 else PartitionSpec()  # noqa: E731
+    m_spec = m_def.unflatten([spec(a) for a in m_axes])
+    x_spec = x_def.unflatten([spec(a) for a in x_axes])
+
+    def split(m, x, dyn):
+        # check_vma=False: the propagator's post-event branch holds constants that JAX's
+        # replication checker would flag, though every value in it is per-trajectory
+        return jax.shard_map(batched, mesh=mesh,
+                             in_specs=(m_spec, x_spec, jax.tree.map(lambda _: PartitionSpec(), dyn)),
+                             out_specs=PartitionSpec("batch"), check_vma=False)(m, x, dyn)
+
+    return jax.jit(split)

@@ -1,0 +1,51 @@
+"""The ``sixdof`` command line.
+
+::
+
+    sixdof run CASE --out DIR [--progress] [--plot]
+    sixdof cases
+
+``CASE`` is a case file (``.toml``, schema in ``docs/cases.md``) or the name of a
+shipped case (``sixdof cases`` lists them). ``run`` writes ``DIR/trajectory.csv`` (the columns
+of ``docs/outputs.md``, valid samples only), ``DIR/summary.json`` and, with ``--plot``,
+``DIR/trajectory.png``, and prints a short summary.
+
+Exit status: 0 for a run that completed, reached its final time or hit the ground; 1 for a run
+that ended on a non-finite state or a failed oracle (the outputs up to there are still
+written) or when the outputs cannot be written; 2 for a bad command line or case file (the
+message names the offending ``[table] key``; no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+__all__ = ["main", "COMMANDS"]
+
+#: subcommand name -> module in this package; each module has ``add_parser(sub)`` and
+#: ``main(args) -> int``. A new command is one module and one entry here.
+COMMANDS = {
+    "run": "sixdof_jax.cli.run",
+    "cases": "sixdof_jax.cli.cases",
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sixdof", description="Six-degree-of-freedom trajectory propagation from case files.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{" + ",".join(COMMANDS) + "}")
+    for name, module in COMMANDS.items():
+        importlib.import_module(module).add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``sixdof`` console script; returns the exit status."""
+    args = _parser().parse_args(argv)
+    return importlib.import_module(COMMANDS[args.command]).main(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""``sixdof run CASE --out DIR``: propagate a case and write its outputs."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from sixdof_jax.cli._common import err as _err
+from sixdof_jax.core.events import is_ok, message
+
+
+def add_parser(sub) -> None:
+    r = sub.add_parser("run", help="propagate a case and write its outputs",
+                       description="Propagate a case and write trajectory.csv and summary.json.")
+    r.add_argument("case", help="a case file (.toml) or the name of a shipped case")
+    r.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="output directory (created if missing)")
+    r.add_argument("--progress", action="store_true", help="show a progress bar")
+    r.add_argument("--plot", action="store_true", help="also write trajectory.png")
+
+
+def main(args) -> int:
+    from sixdof_jax.io import CaseError, load_case
+
+    try:
+        case = load_case(args.case)
+    except CaseError as e:
+        _err(str(e))
+        return 2
+
+    import jax
+
+    from sixdof_jax.io import outputs, plots, run_case
+
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        _err(f"cannot create output directory {str(args.out)!r}: {e}")
+        return 1
+    wall0 = time.perf_counter()
+    traj = run_case(case, progress=args.progress)
+    jax.block_until_ready(traj)
+    wall = time.perf_counter() - wall0
+    table = outputs.trajectory_table(traj, case.model)
+    summ = outputs.summary(traj, case.model, name=case.name, description=case.description,
+                           wall_time_s=wall, table=table, dt_s=case.dt, scheme=case.scheme,
+                           case_file=case.path)
+    try:
+        written = [outputs.write_csv(args.out / "trajectory.csv", table),
+                   outputs.write_summary(args.out / "summary.json", summ)]
+        if args.plot:
+            title = f"{case.name}: {case.description}" if case.description else case.name
+            written.append(plots.plot_trajectory(table, args.out / "trajectory.png",
+                                                   title=title))
+    except OSError as e:
+        _err(f"cannot write outputs to {str(args.out)!r}: {e}")
+        return 1
+
+    f = summ["final"]
+    speed = (f["v_N_m_s"] ** 2 + f["v_E_m_s"] ** 2 + f["v_D_m_s"] ** 2) ** 0.5
+    print(f"case {case.name}" + (f": {case.description}" if case.description else ""))
+    print(f"  event {summ['event']} at t = {summ['t_event_s']:.6g} s after {summ['n_steps']} "
+          f"steps of {case.dt:g} s ({case.scheme} RK4), {summ['n_samples']} samples, "
+          f"{wall:.2f} s wall (compile included)")
+    print(f"  final: lat {f['lat_deg']:.6f} deg, lon {f['lon_deg']:.6f} deg, "
+          f"alt {f['alt_m']:.3f} m; Earth-relative speed {speed:.3f} m/s, Mach {f['mach']:.3f}")
+    if summ["n_out_of_range"]:
+        print(f"  warning: {summ['n_out_of_range']} steps evaluated the aero outside its range")
+    print("  wrote " + ", ".join(str(p) for p in written))
+    if not is_ok(summ["event"]):
+        _err(f"the run ended early: {summ['event']} at t = {summ['t_event_s']:.6g} s "
+             f"({message(summ['event'])})")
+        return 1
+    return 0

@@ -1,0 +1,77 @@
+"""Equations of motion, paper equations (1)–(4), with the attitude as a quaternion or Euler angles.
+
+In body axes, with the inertial velocity ``v_B`` and inertial rates ``ω_B`` (paper section II):
+
+* (1) ``v̇_B = (F_B − ṁ v_B)/m − ω_B × v_B``, ``F_B`` = aero + gravity ``m R_BI g_I``;
+* (2) ``ṙ_I = R_IB v_B``;
+* (3) ``ω̇_B = I_B⁻¹ (M_B − ω_B × (I_B ω_B) − İ_B ω_B)``;
+* (4) Euler-angle rates, or ``q̇_IB = ½ q_IB ⊗ [0, ω_B]`` for the default quaternion state.
+
+On a rotating planet these hold in the inertial frame; Earth rate enters only through the
+frames (air-relative velocity, geodesy), never as a fictitious force.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from sixdof_jax.aero.base import AeroContext, AeroResult, loads_B
+from sixdof_jax.env.airdata import AirData, air_data
+from sixdof_jax.env.planet import gravity_I
+from sixdof_jax.core.rotations import euler321_rates, quat_derivative
+from sixdof_jax.core.state import State
+
+__all__ = ["Loads", "aero_coefficients", "state_derivative"]
+
+
+class Loads(NamedTuple):
+    F_aero_B: jax.Array  #: (3,) aerodynamic force in B [N]
+    M_aero_B: jax.Array  #: (3,) aerodynamic moment about the CG in B [N m]
+    g_I: jax.Array  #: (3,) gravitational acceleration in I [m/s^2]
+
+
+def aero_coefficients(model, x: State, t, step, dt) -> tuple[AeroResult, AirData]:
+    """Ask the model's aero for its coefficients at state ``x`` (one oracle call)."""
+    ad = air_data(model, x, t, model.rates)
+    pose = None
+    ref = getattr(model.aero, "frame_reference", None)
+    if ref is not None:  # a CFD oracle: send the grid pose too (frame chain, eqs. 11-24)
+        from sixdof_jax.cfd.frames import cfd_pose
+
+        pose = cfd_pose(model.planet, x, t, ref)
+    return model.aero(ad.fc, AeroContext(t=t, step=step, dt=dt, pose=pose)), ad
+
+
+def _solve3(A, b):
+    """``A⁻¹ b`` for a 3×3 matrix by the adjugate (cheaper than a LAPACK call per stage)."""
+    c0, c1, c2 = jnp.cross(A[1], A[2]), jnp.cross(A[2], A[0]), jnp.cross(A[0], A[1])
+    return jnp.stack([c0, c1, c2], axis=1) @ b / jnp.dot(A[0], c0)
+
+
+def state_derivative(model, x: State, t, C, ad: AirData | None = None) -> tuple[State, Loads]:
+    """``Ẋ = f(X, t)`` (paper eq. 6) for given aero coefficients ``C`` (6,).
+
+    The coefficients are an argument so that the integrator can hold them across the RK4
+    stages (frozen aero) or re-evaluate them per stage. The dynamic pressure, gravity and the
+    atmosphere are always evaluated at ``(x, t)``.
+    """
+    veh = model.vehicle
+    ad = air_data(model, x, t, model.rates)
+    F_aero_B, M_aero_B = loads_B(C, ad.fc.Q, veh.S_m2, veh.L_axes_m)
+    g_I = gravity_I(model.planet, x.r_I)
+    R_BI = ad.R_IB.T
+    m = veh.mass(t)
+    I_B = veh.inertia(t)
+    w = x.omega_B
+    # (1), gravity as a body force m g
+    v_dot = (F_aero_B - veh.mdot_kg_s * x.v_B) / m + R_BI @ g_I - jnp.cross(w, x.v_B)
+    # (2)
+    r_dot = ad.R_IB @ x.v_B
+    # (3); a solve rather than an explicit inverse
+    w_dot = _solve3(I_B, M_aero_B - jnp.cross(w, I_B @ w) - veh._Idot() @ w)
+    # (4) or its quaternion form
+    att_dot = quat_derivative(x.att, w) if x.uses_quaternion else euler321_rates(x.att, w)
+    return State(r_I=r_dot, v_B=v_dot, att=att_dot, omega_B=w_dot), Loads(F_aero_B, M_aero_B, g_I)

@@ -1,0 +1,351 @@
+"""RK4 with frozen or re-evaluated aero (paper eqs. 7–8), and ``propagate`` over ``lax.scan``.
+
+``rk4_step`` is the paper's scheme with the fourth stage corrected to
+``k4 = f(X + Δt k3, t + Δt)`` (the paper prints k1; docs/design.md section 4). With
+``scheme="frozen"`` the aero oracle is asked once per step, at ``X(t_n)``, and its
+coefficients are held across the four stages while gravity, the atmosphere and the dynamic
+pressure are re-evaluated at each stage (paper section II). With ``scheme="standard"`` the
+aero is re-evaluated at every stage: classical 4th-order RK4. Holding the coefficients makes
+the aero contribution first order in Δt (the stage values err by O(Δt)), so the frozen scheme
+is globally first order whenever the coefficients vary along the trajectory, and keeps 4th
+order when they are constant (``tests/core/test_integrate.py`` measures both).
+
+``propagate`` runs ``n_steps`` fixed steps inside ``jit``, saves every ``save_every``-th state,
+and stops cleanly on an event: ground impact, a final time, a non-finite state or a failed
+oracle. After the event the state is held, later samples are masked (``valid``), and the
+trajectory reports which event ended it and when.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sixdof_jax._checks import is_concrete
+from sixdof_jax._config import require_x64
+from sixdof_jax._pytree import pytree_dataclass
+from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
+from sixdof_jax.core.eom import aero_coefficients, state_derivative
+from sixdof_jax.env.planet import R_EI, ecef_to_geodetic_sc
+from sixdof_jax.core.rotations import quat_normalize
+from sixdof_jax.core.events import (
+    COMPLETED,
+    EVENTS,
+    FINAL_TIME,
+    GROUND_IMPACT,
+    NONFINITE,
+    ORACLE_FAILED,
+    is_ok,
+    message,
+)
+from sixdof_jax.core.state import State
+
+__all__ = [
+    "SCHEMES",
+    "EVENTS",
+    "COMPLETED",
+    "GROUND_IMPACT",
+    "FINAL_TIME",
+    "NONFINITE",
+    "ORACLE_FAILED",
+    "rk4_step",
+    "propagate",
+    "Trajectory",
+]
+
+SCHEMES = ("frozen", "standard")
+
+
+def _axpy(x, h, k):
+    """x + h k on State pytrees."""
+    return jax.tree.map(lambda a, b: a + h * b, x, k)
+
+
+def _renormalize(x: State) -> State:
+    if x.uses_quaternion:
+        return State(r_I=x.r_I, v_B=x.v_B, att=quat_normalize(x.att), omega_B=x.omega_B)
+    return x
+
+
+def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0) -> tuple[State, AeroResult]:
+    """One RK4 step from ``(x, t)`` to ``t + dt`` (paper eqs. 7–8, k4 corrected).
+
+    Arguments:
+        model: a :class:`~sixdof_jax.core.model.Model`.
+        x: the state at ``t``.
+        t: time [s]; dt: step [s].
+        scheme: ``"frozen"`` (aero asked once, at ``X(t_n)``, held across the stages) or
+            ``"standard"`` (aero at every stage).
+        step: the step index n, passed to the oracle.
+
+    Returns:
+        ``(x_next, aero)``: the new state (quaternion renormalized) and the aero result at
+        ``X(t_n)`` (the one a frozen step used; for the standard scheme, its first stage).
+    """
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
+    if scheme == "standard" and getattr(getattr(model.aero, "oracle", None), "stateless", True) is False:
+        # a step-keyed stateful oracle (CFD) answers once per step: four stage requests
+        # would silently get the same answer, i.e. a frozen step under another name
+        raise ValueError("scheme='standard' needs an oracle that can be asked at every RK4 "
+                         "stage; this oracle is stateful (stateless = False): use 'frozen'")
+    res1, ad1 = aero_coefficients(model, x, t, step, dt)
+
+    def f(xs, ts):
+        if scheme == "frozen":
+            return state_derivative(model, xs, ts, res1.C)[0]
+        res, ad = aero_coefficients(model, xs, ts, step, dt)
+        return state_derivative(model, xs, ts, res.C, ad)[0]
+
+    k1 = state_derivative(model, x, t, res1.C, ad1)[0]
+    k2 = f(_axpy(x, 0.5 * dt, k1), t + 0.5 * dt)
+    k3 = f(_axpy(x, 0.5 * dt, k2), t + 0.5 * dt)
+    k4 = f(_axpy(x, dt, k3), t + dt)  # erratum: the paper prints k1 here
+    incr = jax.tree.map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
+    return _renormalize(_axpy(x, dt, incr)), res1
+
+
+@pytree_dataclass
+class Trajectory:
+    """Result of :func:`propagate` (arrays with a leading sample axis where noted).
+
+    Attributes:
+        t: (n_save+1,) sample times [s] (held at the end time after an event).
+        x: State with a leading (n_save+1,) axis: the state every ``save_every`` steps.
+        C: (n_save+1, 6) aero coefficients at each saved state (what the oracle returned there).
+        aero_status: (n_save+1,) int32 oracle status at each saved state.
+        valid: (n_save+1,) bool; False for samples after the run ended.
+        status: int32, the event that ended the run (index into ``EVENTS``).
+        t_event: time of the event [s]: the interpolated impact time for ground impact, the
+            end time otherwise.
+        t_end: time of the last accepted state [s].
+        x_end: the last accepted state.
+        n_steps: int32, the number of accepted steps.
+        n_out_of_range: int32, accepted steps whose aero was evaluated out of its range.
+    """
+
+    t: jax.Array
+    x: State
+    C: jax.Array
+    aero_status: jax.Array
+    valid: jax.Array
+    status: jax.Array
+    t_event: jax.Array
+    t_end: jax.Array
+    x_end: State
+    n_steps: jax.Array
+    n_out_of_range: jax.Array
+
+    @property
+    def event(self) -> str:
+        """Name of the event that ended the run (for an unbatched trajectory)."""
+        return EVENTS[int(self.status)]
+
+    @property
+    def ok(self) -> bool:
+        """True when the run ended normally (completed, final time or ground impact)."""
+        return is_ok(self.status)
+
+    @property
+    def message(self) -> str:
+        """The ending event in words."""
+        return message(self.status)
+
+
+def _altitude(model, x, t):
+    return ecef_to_geodetic_sc(model.planet, R_EI(model.planet, t) @ x.r_I).h
+
+
+def _all_finite(x: State):
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
+
+
+@functools.partial(
+    jax.jit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress")
+)
+def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, scheme,
+               ground_stop, progress):
+    dt = jnp.asarray(dt, dtype=float)
+    t0 = jnp.asarray(t0, dtype=float)
+    has_t_final = t_final is not None
+    eps_t = 1e-9 * dt  # a step shorter than this is round-off, not a step
+
+    def one_step(carry):
+        x, t, n, done, status, t_event, n_oor, a0 = carry
+        h = jnp.clip(t_final - t, 0.0, dt) if has_t_final else dt
+
+        def advance(_):
+            return rk4_step(model, x, t, h, scheme=scheme, step=n)
+
+        def hold(_):
+            return x, AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32))
+
+        x1, res = jax.lax.cond(done, hold, advance, None)
+        t1 = t + h
+        bad = ~_all_finite(x1)
+        failed = res.status == STATUS_FAILED
+        # the oracle's own failure explains a NaN state it caused, so it is reported first
+        new_status = jnp.where(failed, ORACLE_FAILED, jnp.where(bad, NONFINITE, COMPLETED))
+        reject = bad | failed
+        new_t_event = t
+        a1 = a0
+        if ground_stop:
+            a1 = _altitude(model, x1, t1)
+            hit = (a1 < stop_alt_m) & ~reject
+            frac = jnp.clip((a0 - stop_alt_m) / jnp.where(hit, a0 - a1, 1.0), 0.0, 1.0)
+            new_status = jnp.where(hit, GROUND_IMPACT, new_status)
+            new_t_event = jnp.where(hit, t + frac * h, new_t_event)
+            reject = reject | hit
+        accept = ~done & ~reject
+        ended = ~done & reject
+        if has_t_final:
+            reached = accept & (t1 >= t_final - eps_t)
+            new_status = jnp.where(reached, FINAL_TIME, new_status)
+            new_t_event = jnp.where(reached, t1, new_t_event)
+            ended = ended | reached
+        x_next = jax.tree.map(lambda a, b: jnp.where(accept, b, a), x, x1)
+        carry = (
+            x_next,
+            jnp.where(accept, t1, t),
+            n + accept.astype(jnp.int32),
+            done | ended,
+            jnp.where(ended, new_status, status).astype(jnp.int32),
+            jnp.where(ended, new_t_event, t_event),
+            n_oor + (accept & (res.status == STATUS_OUT_OF_RANGE)).astype(jnp.int32),
+            jnp.where(accept, a1, a0),
+        )
+        return carry, res
+
+    def block(carry, k):
+        # one compiled step body; the first step of a block gives the coefficients at the
+        # saved state
+        x, t, done = carry[0], carry[1], carry[3]
+        carry, res = jax.lax.scan(lambda c, _: one_step(c), carry, None, length=save_every)
+        if progress:
+            jax.debug.callback(_progress_update, k, ordered=True)
+        return carry, (x, t, res.C[0], res.status[0], ~done)
+
+    n_save = n_steps // save_every
+    a_init = _altitude(model, x0, t0) if ground_stop else jnp.asarray(0.0)
+    carry0 = (x0, t0, jnp.int32(0), jnp.asarray(False), jnp.int32(COMPLETED), t0, jnp.int32(0),
+              a_init)
+    carry, (xs, ts, Cs, sts, valid) = jax.lax.scan(block, carry0, jnp.arange(n_save))
+    x_end, t_end, n_acc, done, status, t_event, n_oor, _ = carry
+    # coefficients at the final state: one more oracle call, for step n_acc (a CFD oracle
+    # advances its flow once more, to t_end, to answer it)
+    res_end, _ = aero_coefficients(model, x_end, t_end, n_acc, dt)
+    t_event = jnp.where(done, t_event, t_end)
+    cat = lambda a, b: jnp.concatenate([a, b[None]])  # noqa: E731
+    return Trajectory(
+        t=cat(ts, t_end),
+        x=jax.tree.map(cat, xs, x_end),
+        C=cat(Cs, res_end.C),
+        aero_status=cat(sts, res_end.status),
+        valid=cat(valid, jnp.asarray(True)),
+        status=status,
+        t_event=t_event,
+        t_end=t_end,
+        x_end=x_end,
+        n_steps=n_acc,
+        n_out_of_range=n_oor,
+    )
+
+
+# The open progress bar of the running `propagate` call. It lives at module level because the
+# jitted program is cached across calls and must not close over a per-call object; it is set
+# and cleared around each call with progress=True.
+_PBAR: dict[str, Any] = {}
+
+
+def _progress_update(k):
+    bar = _PBAR.get("bar")
+    if bar is not None:
+        bar.update(1)
+
+
+def check_settings(*, dt, n_steps, save_every=1, scheme="frozen") -> None:
+    """Validate :func:`propagate`'s settings (``dt`` only where it is concrete).
+
+    Raises:
+        ValueError: naming the setting, what it was and what is accepted.
+    """
+    require_x64()
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
+    if not (isinstance(n_steps, (int, np.integer)) and n_steps > 0):
+        raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
+    if not (isinstance(save_every, (int, np.integer)) and save_every > 0):
+        raise ValueError(f"save_every must be a positive int, got {save_every!r}")
+    if n_steps % save_every:
+        raise ValueError(f"n_steps={n_steps} is not a multiple of save_every={save_every}")
+    if is_concrete(dt) and not (np.all(np.isfinite(dt)) and np.all(np.asarray(dt) > 0)):
+        raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+
+
+def propagate(
+    model,
+    x0: State,
+    *,
+    dt,
+    n_steps: int,
+    save_every: int = 1,
+    t0=0.0,
+    scheme: str = "frozen",
+    t_final=None,
+    stop_alt_m=0.0,
+    progress: bool = False,
+) -> Trajectory:
+    """Propagate one vehicle with fixed-step RK4 inside ``jit``.
+
+    Batch with ``jax.vmap`` over ``x0`` and/or any array leaf of ``model``; differentiate
+    with ``jax.grad``/``jax.jacfwd`` with respect to both.
+
+    Arguments:
+        model: a :class:`~sixdof_jax.core.model.Model`.
+        x0: initial :class:`~sixdof_jax.core.state.State` at ``t0``.
+        dt: step [s], > 0 (may be traced).
+        n_steps: number of steps (static), a multiple of ``save_every``.
+        save_every: keep every N-th state (static).
+        t0: initial time [s] since epoch (E = I at t = 0).
+        scheme: ``"frozen"`` (paper: aero once per step) or ``"standard"`` RK4 (static).
+        t_final: stop at this time [s]; the last step is shortened to land on it. ``None``:
+            run ``n_steps``.
+        stop_alt_m: stop at ground impact when the geodetic altitude falls below this [m];
+            ``None`` disables the check.
+        progress: show a tqdm progress bar (unbatched runs only).
+
+    Returns:
+        A :class:`Trajectory`.
+
+    Raises:
+        ValueError: for a non-positive or non-finite ``dt``, a bad ``scheme``, ``n_steps``
+            not a positive multiple of ``save_every``, or a non-finite initial state.
+    """
+    check_settings(dt=dt, n_steps=n_steps, save_every=save_every, scheme=scheme)
+    if all(is_concrete(a) for a in jax.tree.leaves(x0)):
+        bad = [f for f in ("r_I", "v_B", "att", "omega_B")
+               if not np.all(np.isfinite(np.asarray(getattr(x0, f))))]
+        if bad:
+            raise ValueError(f"initial state has non-finite {', '.join(bad)}")
+    ground_stop = stop_alt_m is not None
+    if progress:
+        from tqdm.auto import tqdm
+
+        _PBAR["bar"] = tqdm(total=n_steps // save_every, unit="block", desc="propagate")
+    try:
+        traj = _propagate(
+            model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0,
+            n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
+            ground_stop=ground_stop, progress=progress,
+        )
+        if progress:
+            jax.block_until_ready(traj)
+    finally:
+        bar = _PBAR.pop("bar", None)
+        if bar is not None:
+            bar.close()
+    return traj

@@ -1,0 +1,215 @@
+"""Trajectory outputs: a table of named, unit-carrying columns, a CSV file and a JSON summary.
+
+:func:`trajectory_table` turns a :class:`~sixdof_jax.core.integrate.Trajectory` and its
+:class:`~sixdof_jax.core.model.Model` into columns (numpy arrays, one value per saved sample),
+computed with one ``jax.vmap`` over the samples. Every column name ends in its unit; the list,
+with frames and sign conventions, is :data:`COLUMNS` and ``docs/outputs.md``.
+
+The aero coefficients and loads are those the oracle returned at each saved state (for the
+frozen scheme, the ones the step starting there used); the loads are
+``F_B = Q S [−C_A, C_Y, −C_N]`` and ``M_B = Q S L_axes ⊙ [C_LL, C_M, C_LN]`` with the dynamic
+pressure at the sample.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sixdof_jax.aero.base import loads_B
+from sixdof_jax.aero.models import NoAero
+from sixdof_jax.env.airdata import air_data
+from sixdof_jax.core.events import EVENTS
+from sixdof_jax.env.planet import R_EI, R_VE
+from sixdof_jax.core.state import euler_rel, v_rel_E
+
+__all__ = ["COLUMNS", "column_names", "trajectory_table", "write_csv", "summary",
+           "write_summary"]
+
+_R2D = 180.0 / math.pi
+
+#: (name, description) of every column, in CSV order. Frames: I = ECI, E = ECEF (= I at
+#: t = 0), NED = local vertical below the vehicle, B = body (x forward, y right, z down).
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("t_s", "time since epoch"),
+    ("x_I_m", "CG position in ECI, x"),
+    ("y_I_m", "CG position in ECI, y"),
+    ("z_I_m", "CG position in ECI, z (north)"),
+    ("x_E_m", "CG position in ECEF, x (0 deg longitude)"),
+    ("y_E_m", "CG position in ECEF, y"),
+    ("z_E_m", "CG position in ECEF, z (north)"),
+    ("lat_deg", "geodetic latitude (0 on a flat Earth)"),
+    ("lon_deg", "longitude (0 on a flat Earth)"),
+    ("alt_m", "height above the ellipsoid (above the ground plane on a flat Earth)"),
+    ("v_N_m_s", "Earth-relative velocity, north component"),
+    ("v_E_m_s", "Earth-relative velocity, east component"),
+    ("v_D_m_s", "Earth-relative velocity, down component"),
+    ("roll_deg", "3-2-1 Euler roll of B relative to local NED"),
+    ("pitch_deg", "3-2-1 Euler pitch of B relative to local NED"),
+    ("yaw_deg", "3-2-1 Euler yaw (heading) of B relative to local NED, (-180, 180]"),
+    ("p_deg_s", "inertial body rate about x_B"),
+    ("q_deg_s", "inertial body rate about y_B"),
+    ("r_deg_s", "inertial body rate about z_B"),
+    ("V_m_s", "air-relative speed"),
+    ("mach", "Mach number V/a"),
+    ("Q_Pa", "dynamic pressure rho V^2 / 2"),
+    ("rho_kg_m3", "air density"),
+    ("a_m_s", "speed of sound"),
+    ("p_Pa", "static pressure"),
+    ("T_K", "air temperature"),
+    ("alpha_deg", "angle of attack atan2(w, u), air-relative velocity in B"),
+    ("beta_deg", "sideslip asin(v / V)"),
+    ("alpha_t_deg", "total angle of attack acos(u / V)"),
+    ("C_A", "axial force coefficient (positive aft)"),
+    ("C_Y", "side force coefficient (+y_B)"),
+    ("C_N", "normal force coefficient (positive along -z_B)"),
+    ("C_LL", "rolling moment coefficient about the CG"),
+    ("C_M", "pitching moment coefficient about the CG"),
+    ("C_LN", "yawing moment coefficient about the CG"),
+    ("F_x_B_N", "aerodynamic force along x_B"),
+    ("F_y_B_N", "aerodynamic force along y_B"),
+    ("F_z_B_N", "aerodynamic force along z_B"),
+    ("M_x_B_Nm", "aerodynamic moment about the CG, x_B"),
+    ("M_y_B_Nm", "aerodynamic moment about the CG, y_B"),
+    ("M_z_B_Nm", "aerodynamic moment about the CG, z_B"),
+)
+
+
+def column_names() -> list[str]:
+    """The column names, in CSV order."""
+    return [c for c, _ in COLUMNS]
+
+
+def _sample(model, x, t, C):
+    """All columns at one saved sample (scalars), as a dict."""
+    planet, veh = model.planet, model.vehicle
+    ad = air_data(model, x, t, model.rates)
+    r_E = R_EI(planet, t) @ x.r_I
+    v_NED = R_VE(planet, ad.lat, ad.lon) @ v_rel_E(planet, x.r_I, ad.v_I, t)
+    eul = euler_rel(planet, x, t) * _R2D
+    w = x.omega_B * _R2D
+    F, M = loads_B(C, ad.fc.Q, veh.S_m2, veh.L_axes_m)
+    fc, air = ad.fc, ad.air
+    vals = [
+        t, x.r_I[0], x.r_I[1], x.r_I[2], r_E[0], r_E[1], r_E[2],
+        ad.lat * _R2D, ad.lon * _R2D, ad.alt, v_NED[0], v_NED[1], v_NED[2],
+        eul[0], eul[1], eul[2], w[0], w[1], w[2],
+        fc.V, fc.mach, fc.Q, air.rho, air.a, air.p, air.T,
+        fc.alpha * _R2D, fc.beta * _R2D, fc.alpha_t * _R2D,
+        C[0], C[1], C[2], C[3], C[4], C[5],
+        F[0], F[1], F[2], M[0], M[1], M[2],
+    ]
+    return {name: jnp.asarray(v, dtype=float) for (name, _), v in zip(COLUMNS, vals)}
+
+
+@jax.jit
+def _table_jit(model, xs, ts, Cs):
+    return jax.vmap(lambda x, t, C: _sample(model, x, t, C))(xs, ts, Cs)
+
+
+def _table_model(model):
+    """The model with the static choices the table does not read fixed to one value.
+
+    The table takes the coefficients from the trajectory and uses neither the aero model, nor
+    the gravity model, nor the rate convention (only the nondimensional rates depend on it,
+    and they are not columns). Fixing them lets one compiled table serve every model with the
+    same planet shape, atmosphere and wind (a compile costs seconds on a small CPU), and keeps
+    an oracle callback out of the trace.
+    """
+    planet = model.planet
+    gravity = "uniform" if planet.is_flat else "J2"
+    return dataclasses.replace(model, aero=NoAero(), rates="air",
+                               planet=dataclasses.replace(planet, gravity=gravity))
+
+
+def _table(model, xs, ts, Cs):
+    return _table_jit(_table_model(model), xs, ts, Cs)
+
+
+def trajectory_table(traj, model, *, valid_only: bool = True) -> dict[str, np.ndarray]:
+    """Columns of :data:`COLUMNS` for every saved sample of an (unbatched) trajectory.
+
+    Arguments:
+        traj: a :class:`~sixdof_jax.core.integrate.Trajectory` from ``propagate``.
+        model: the :class:`~sixdof_jax.core.model.Model` it was run with.
+        valid_only: drop the samples after the event that ended the run (``traj.valid``).
+
+    Returns:
+        ``{name: (n,) float array}`` in :data:`COLUMNS` order.
+    """
+    if np.ndim(traj.t) != 1:
+        raise ValueError(f"trajectory_table takes one trajectory; traj.t has shape "
+                         f"{np.shape(traj.t)} (index a batched one first)")
+    cols = _table(model, traj.x, traj.t, traj.C)
+    out = {name: np.asarray(cols[name]) for name, _ in COLUMNS}
+    if valid_only:
+        keep = np.asarray(traj.valid, dtype=bool)
+        out = {k: v[keep] for k, v in out.items()}
+    return out
+
+
+def write_csv(path: str | Path, table: dict[str, np.ndarray]) -> Path:
+    """Write a table (``{name: array}``) as CSV with a header row, full double precision."""
+    path = Path(path)
+    names = list(table)
+    data = np.column_stack([np.asarray(table[k], dtype=float) for k in names])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        for row in data:
+            w.writerow([repr(float(v)) for v in row])
+    return path
+
+
+def summary(traj, model, *, name: str = "", description: str = "", wall_time_s=None,
+            table: dict[str, np.ndarray] | None = None, **extra: Any) -> dict[str, Any]:
+    """A JSON-ready summary of a run.
+
+    Keys: ``case``, ``description``, ``event`` (one of
+    :data:`~sixdof_jax.core.events.EVENTS`), ``t_event_s``, ``t_end_s``, ``n_steps`` (accepted
+    steps), ``n_samples`` (valid rows), ``n_out_of_range`` (steps whose aero was evaluated
+    outside its range), ``wall_time_s`` (if given), ``final`` (the last valid row: the final
+    state in the CSV's columns and units), ``columns`` (column names) and any ``extra``.
+    """
+    table = trajectory_table(traj, model) if table is None else table
+    final = {k: float(v[-1]) for k, v in table.items()}
+    out = {
+        "case": name,
+        "description": description,
+        "event": EVENTS[int(traj.status)],
+        "t_event_s": float(traj.t_event),
+        "t_end_s": float(traj.t_end),
+        "n_steps": int(traj.n_steps),
+        "n_samples": int(len(table["t_s"])),
+        "n_out_of_range": int(traj.n_out_of_range),
+        "wall_time_s": None if wall_time_s is None else float(wall_time_s),
+        "final": final,
+        "columns": list(table),
+    }
+    out.update(extra)
+    return out
+
+
+def write_summary(path: str | Path, summ: dict[str, Any]) -> Path:
+    """Write a summary dict as JSON (non-finite floats as null)."""
+    path = Path(path)
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    path.write_text(json.dumps(clean(summ), indent=2) + "\n")
+    return path
