@@ -401,7 +401,10 @@ def test_registry_and_module_api(name):
 
 
 def test_oracles_imports_without_jax():
-    code = ("import sys; sys.modules['jax'] = None\n"
+    code = ("import sys, importlib, pkgutil; sys.modules['jax'] = None\n"
+            "import oracles\n"
+            "for m in pkgutil.walk_packages(oracles.__path__, 'oracles.'):\n"
+            "    importlib.import_module(m.name)  # every module of the package\n"
             "import oracles.surrogates.anf, oracles.surrogates.siad, oracles.surrogates\n"
             "from oracles.interface import FlightCondition\n"
             "fc = FlightCondition(2.0, 0.01, 0.0, 0.01, 1.0, 1.0, 340.0, 680.0, 1.0, 0.0, 0.0, 0.0)\n"
