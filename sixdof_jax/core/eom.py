@@ -67,11 +67,12 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None) -> tuple[
     I_B = veh.inertia(t)
     w = x.omega_B
     # (1), gravity as a body force m g
-    v_dot = (F_aero_B - veh.mdot_kg_s * x.v_B) / m + R_BI @ g_I - jnp.cross(w, x.v_B)
+    # ṁ and İ vanish after burnout (Vehicle.mass_rate / inertia_rate)
+    v_dot = (F_aero_B - veh.mass_rate(t) * x.v_B) / m + R_BI @ g_I - jnp.cross(w, x.v_B)
     # (2)
     r_dot = ad.R_IB @ x.v_B
     # (3); a solve rather than an explicit inverse
-    w_dot = _solve3(I_B, M_aero_B - jnp.cross(w, I_B @ w) - veh._Idot() @ w)
+    w_dot = _solve3(I_B, M_aero_B - jnp.cross(w, I_B @ w) - veh.inertia_rate(t) @ w)
     # (4) or its quaternion form
     att_dot = quat_derivative(x.att, w) if x.uses_quaternion else euler321_rates(x.att, w)
     return State(r_I=r_dot, v_B=v_dot, att=att_dot, omega_B=w_dot), Loads(F_aero_B, M_aero_B, g_I)

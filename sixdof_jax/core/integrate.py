@@ -14,6 +14,18 @@ order when they are constant (``tests/core/test_integrate.py`` measures both).
 and stops cleanly on an event: ground impact, a final time, a non-finite state or a failed
 oracle. After the event the state is held, later samples are masked (``valid``), and the
 trajectory reports which event ended it and when.
+
+Ground impact: the step that takes the altitude below ``stop_alt_m`` is rejected (``x_end``
+stays the last state above ground) and, once after the scan, the crossing is found on that
+step by a cubic Hermite of the altitude in time, from the altitudes and altitude rates (the
+local-vertical component of the Earth-relative velocity) at both ends, solved by bracketed
+Newton iterations. ``t_event`` is the crossing time and ``x_event`` the state there: position
+and inertial velocity from the cubic Hermite of ``r_I`` (slopes ``v_I``) and its derivative,
+the attitude by normalized linear interpolation of the quaternion and the rates linearly
+(both first order over the step: the attitude at impact matters less than where and how fast
+the vehicle lands). The interpolation is third order locally, like the Hermite dense output
+of an RK4 step, and exact when the trajectory over the step is a polynomial of degree <= 3
+(a drag-free flat-Earth fall: ``tests/core/test_impact.py``).
 """
 
 from __future__ import annotations
@@ -30,7 +42,7 @@ from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
 from sixdof_jax.core.eom import aero_coefficients, state_derivative
-from sixdof_jax.env.planet import R_EI, ecef_to_geodetic_sc
+from sixdof_jax.env.planet import R_EI, R_VE_sc, ecef_to_geodetic_sc, omega_IE_I
 from sixdof_jax.core.rotations import quat_normalize
 from sixdof_jax.core.events import (
     COMPLETED,
@@ -42,7 +54,7 @@ from sixdof_jax.core.events import (
     is_ok,
     message,
 )
-from sixdof_jax.core.state import State
+from sixdof_jax.core.state import R_IB, State
 
 __all__ = [
     "SCHEMES",
@@ -120,10 +132,15 @@ class Trajectory:
         aero_status: (n_save+1,) int32 oracle status at each saved state.
         valid: (n_save+1,) bool; False for samples after the run ended.
         status: int32, the event that ended the run (index into ``EVENTS``).
-        t_event: time of the event [s]: the interpolated impact time for ground impact, the
-            end time otherwise.
+        t_event: time of the event [s]: the impact time for ground impact (the crossing of
+            the stop altitude by a cubic Hermite in time over the impact step, module
+            docstring), the end time otherwise.
         t_end: time of the last accepted state [s].
         x_end: the last accepted state.
+        x_event: the state at the event: at ground impact the state interpolated to
+            ``t_event`` (position and velocity from the cubic Hermite of the position, the
+            attitude by normalized linear interpolation of the quaternion, the rates
+            linearly); for every other event the last accepted state, ``x_end``.
         n_steps: int32, the number of accepted steps.
         n_out_of_range: int32, accepted steps whose aero was evaluated out of its range.
     """
@@ -139,6 +156,7 @@ class Trajectory:
     x_end: State
     n_steps: jax.Array
     n_out_of_range: jax.Array
+    x_event: State = None  # type: ignore[assignment]
 
     @property
     def event(self) -> str:
@@ -160,6 +178,82 @@ def _altitude(model, x, t):
     return ecef_to_geodetic_sc(model.planet, R_EI(model.planet, t) @ x.r_I).h
 
 
+def _alt_rate(model, x, t):
+    """Geodetic altitude [m] and its rate [m/s]: minus the local-down component of the
+    Earth-relative velocity (paper eq. 24), ``ḣ = -(R_VE v_rel_E)_D``."""
+    planet = model.planet
+    R = R_EI(planet, t)
+    r_E = R @ x.r_I
+    g = ecef_to_geodetic_sc(planet, r_E)
+    v_I = R_IB(x) @ x.v_B
+    v_E = R @ v_I - jnp.cross(omega_IE_I(planet), r_E)
+    R_VE_ = R_VE_sc(planet, g.sin_lat, g.cos_lat, g.sin_lon, g.cos_lon)
+    return g.h, -(R_VE_ @ v_E)[2], v_I
+
+
+def _hermite(s, h, y0, d0, y1, d1):
+    """Cubic Hermite on a step of length ``h`` at ``s = τ/h``: value and dy/dτ."""
+    s2, s3 = s * s, s * s * s
+    y = ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * d0 + (-2 * s3 + 3 * s2) * y1
+         + (s3 - s2) * h * d1)
+    dy = ((6 * s2 - 6 * s) * y0 + (3 * s2 - 4 * s + 1) * h * d0 + (-6 * s2 + 6 * s) * y1
+          + (3 * s2 - 2 * s) * h * d1) / h
+    return y, dy
+
+
+_NEWTON_ITERS = 30  # bracketed Newton on a cubic: converges in a handful; bisection fallback
+
+
+def _crossing(h, a0, ad0, a1, ad1, level):
+    """``s`` in [0, 1] where the altitude Hermite crosses ``level`` (a0 >= level > a1).
+
+    Newton from the linear-interpolation guess, kept inside a shrinking bracket
+    ``[lo, hi]`` (f(lo) >= 0 > f(hi)); a step that leaves the bracket is replaced by
+    bisection, so it converges for any cubic with the end signs of a crossing.
+    """
+    f = lambda s: _hermite(s, h, a0, ad0, a1, ad1)[0] - level  # noqa: E731
+    fp = lambda s: _hermite(s, h, a0, ad0, a1, ad1)[1] * h  # noqa: E731
+    den = a0 - a1
+    s0 = jnp.clip((a0 - level) / jnp.where(den > 0, den, 1.0), 0.0, 1.0)
+
+    def body(_, c):
+        s, lo, hi = c
+        fs = f(s)
+        lo = jnp.where(fs >= 0, s, lo)
+        hi = jnp.where(fs < 0, s, hi)
+        d = fp(s)
+        sn = s - fs / jnp.where(d != 0, d, 1.0)
+        ok = (d != 0) & (sn > lo) & (sn < hi)
+        return jnp.where(ok, sn, 0.5 * (lo + hi)), lo, hi
+
+    s, _, _ = jax.lax.fori_loop(0, _NEWTON_ITERS, body, (s0, jnp.asarray(0.0), jnp.asarray(1.0)))
+    return jnp.where(a0 <= level, 0.0, jnp.clip(s, 0.0, 1.0))
+
+
+def _impact_state(model, xa, ta, xb, tb, level):
+    """The state where the impact step ``(xa, ta) -> (xb, tb)`` crosses ``level``.
+
+    Returns ``(t_impact, x_impact)``: the crossing of the cubic Hermite of the altitude
+    (values and rates at both ends), the position and inertial velocity from the cubic
+    Hermite of ``r_I`` (with ``v_I`` as its slope), the quaternion by normalized linear
+    interpolation (Euler angles and rates linearly).
+    """
+    h = tb - ta
+    hs = jnp.where(h > 0, h, 1.0)
+    a0, ad0, v0 = _alt_rate(model, xa, ta)
+    a1, ad1, v1 = _alt_rate(model, xb, tb)
+    s = jnp.where(h > 0, _crossing(hs, a0, ad0, a1, ad1, level), 0.0)
+    r, v_I = _hermite(s, hs, xa.r_I, v0, xb.r_I, v1)
+    if xa.uses_quaternion:
+        qb = jnp.where(jnp.dot(xa.att, xb.att) < 0, -xb.att, xb.att)  # the short way round
+        att = quat_normalize((1 - s) * xa.att + s * qb)
+    else:
+        att = (1 - s) * xa.att + s * xb.att
+    x = State(r_I=r, v_B=xa.v_B, att=att, omega_B=(1 - s) * xa.omega_B + s * xb.omega_B)
+    x = State(r_I=r, v_B=R_IB(x).T @ v_I, att=att, omega_B=x.omega_B)
+    return ta + s * h, x
+
+
 def _all_finite(x: State):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
 
@@ -175,7 +269,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
     eps_t = 1e-9 * dt  # a step shorter than this is round-off, not a step
 
     def one_step(carry):
-        x, t, n, done, status, t_event, n_oor, a0 = carry
+        x, t, n, done, status, t_event, n_oor, a0, x_hit = carry
         h = jnp.clip(t_final - t, 0.0, dt) if has_t_final else dt
 
         def advance(_):
@@ -193,12 +287,13 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         reject = bad | failed
         new_t_event = t
         a1 = a0
+        hit = jnp.asarray(False)
         if ground_stop:
             a1 = _altitude(model, x1, t1)
             hit = (a1 < stop_alt_m) & ~reject
-            frac = jnp.clip((a0 - stop_alt_m) / jnp.where(hit, a0 - a1, 1.0), 0.0, 1.0)
             new_status = jnp.where(hit, GROUND_IMPACT, new_status)
-            new_t_event = jnp.where(hit, t + frac * h, new_t_event)
+            # the end of the impact step; the crossing itself is refined once, after the scan
+            new_t_event = jnp.where(hit, t1, new_t_event)
             reject = reject | hit
         accept = ~done & ~reject
         ended = ~done & reject
@@ -217,6 +312,8 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
             jnp.where(ended, new_t_event, t_event),
             n_oor + (accept & (res.status == STATUS_OUT_OF_RANGE)).astype(jnp.int32),
             jnp.where(accept, a1, a0),
+            # the rejected state past the ground, kept for the impact interpolation
+            jax.tree.map(lambda a, b: jnp.where(~done & hit, b, a), x_hit, x1),
         )
         return carry, res
 
@@ -232,9 +329,17 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
     n_save = n_steps // save_every
     a_init = _altitude(model, x0, t0) if ground_stop else jnp.asarray(0.0)
     carry0 = (x0, t0, jnp.int32(0), jnp.asarray(False), jnp.int32(COMPLETED), t0, jnp.int32(0),
-              a_init)
+              a_init, x0)
     carry, (xs, ts, Cs, sts, valid) = jax.lax.scan(block, carry0, jnp.arange(n_save))
-    x_end, t_end, n_acc, done, status, t_event, n_oor, _ = carry
+    x_end, t_end, n_acc, done, status, t_event, n_oor, _, x_hit = carry
+    x_event = x_end
+    if ground_stop:
+        # ground impact: refine the crossing on the last step (t_event holds its end time)
+        is_hit = status == GROUND_IMPACT
+        t_imp, x_imp = _impact_state(model, x_end, t_end, x_hit,
+                                     jnp.where(is_hit, t_event, t_end), stop_alt_m)
+        t_event = jnp.where(is_hit, t_imp, t_event)
+        x_event = jax.tree.map(lambda a, b: jnp.where(is_hit, b, a), x_end, x_imp)
     # coefficients at the final state: one more oracle call, for step n_acc (a CFD oracle
     # advances its flow once more, to t_end, to answer it)
     res_end, _ = aero_coefficients(model, x_end, t_end, n_acc, dt)
@@ -252,6 +357,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         x_end=x_end,
         n_steps=n_acc,
         n_out_of_range=n_oor,
+        x_event=x_event,
     )
 
 
