@@ -113,6 +113,11 @@ class Atmosphere:
         H_m: exponential scale height; rho and p go as ``exp(-h / H)``.
         gamma: ratio of specific heats (all models).
         R_J_kgK: specific gas constant (all models; US76 chains its base pressures with it).
+        rho_scale: multiplies the model's density (1 = nominal), a Monte Carlo dispersion.
+        T_scale: multiplies the model's temperature (1 = nominal): speed of sound and
+            viscosity follow it; the density is ``rho_scale p / (R T_scale T)``. Density and
+            temperature are dispersed independently, as atmosphere dispersion models do, so
+            with ``rho_scale != 1`` the air no longer satisfies ``p = rho R T`` exactly.
 
     ``us76`` ignores ``p0_Pa``, ``T0_K`` and ``H_m`` (its sea level is the standard's).
 
@@ -127,6 +132,8 @@ class Atmosphere:
     H_m: Array = 7200.0
     gamma: Array = 1.4
     R_J_kgK: Array = R_US76_J_KGK
+    rho_scale: Array = 1.0
+    T_scale: Array = 1.0
 
     def __post_init__(self):
         _check_model("Atmosphere", self.model, _ATM_MODELS)
@@ -228,8 +235,9 @@ def air_state(atm: Atmosphere, h_m) -> AirState:
     else:  # constant
         p = atm.p0_Pa + jnp.zeros_like(h_m)
         T = atm.T0_K + jnp.zeros_like(h_m)
+    T = T * atm.T_scale  # dispersion scales (1.0 nominal)
     return AirState(
-        rho=p / (R * T),
+        rho=atm.rho_scale * p / (R * T),
         p=p,
         T=T,
         a=jnp.sqrt(atm.gamma * R * T),
