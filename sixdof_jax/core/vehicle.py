@@ -55,8 +55,9 @@ class Vehicle:
     Burnout: with ``ṁ < 0`` the mass and inertia change linearly until the burnout time
     ``t_b = t_ref + (m_dry − m)/ṁ``; after it ``m = m_dry``, ``I_B = I_dry``, and the flow
     terms of eqs. (1) and (3) vanish (``ṁ = 0``, ``İ_B = 0``): :meth:`mass_rate`,
-    :meth:`inertia_rate`. An RK4 step that straddles ``t_b`` sees the kink and is first order
-    there (one step); put a step boundary at ``t_b`` if it matters.
+    :meth:`inertia_rate` (off from ``t_b`` on). An RK4 step that contains ``t_b``, inside
+    or at its end, sees the kink and is first order there (that one step; the error is
+    ``O(|ṁ|/m v Δt)``, ``tests/core/test_impact.py``).
     """
 
     m_kg: jax.Array

@@ -102,8 +102,20 @@ def test_dry_mass_ends_the_mass_flow():
     t = np.asarray(tr.t)
     m_t = np.maximum(m0 + mdot * t, m_dry)
     I_t = I0[0] + (I_dry[0] - I0[0]) * np.minimum(t / 5.0, 1.0)
-    np.testing.assert_allclose(np.asarray(tr.x.v_B[:, 0]), 10.0 * m0 / m_t, rtol=1e-9)
-    np.testing.assert_allclose(np.asarray(tr.x.omega_B[:, 0]), 3.0 * I0[0] / I_t, rtol=1e-9)
+    v, w = np.asarray(tr.x.v_B[:, 0]), np.asarray(tr.x.omega_B[:, 0])
+    burning = t < 5.0 - 1e-12
+    # before burnout: 4th-order RK4 on a smooth problem
+    np.testing.assert_allclose(v[burning], 10.0 * m0 / m_t[burning], rtol=1e-9)
+    np.testing.assert_allclose(w[burning], 3.0 * I0[0] / I_t[burning], rtol=1e-9)
+    # after burnout: no flow term, so v and ω are constant; the step ending at t_b sees the
+    # kink (its last stage, at t_b, has the flow off) and errs by O(|ṁ|/m v dt), first order
+    after = ~burning
+    np.testing.assert_allclose(v[after], v[after][0], rtol=1e-14)
+    np.testing.assert_allclose(w[after], w[after][0], rtol=1e-14)
+    dt = 1.0 / 64
+    assert abs(v[after][0] - 20.0) < 20.0 * abs(mdot) / m_dry * dt
+    assert abs(w[after][0] - 3.0 * I0[0] / I_dry[0]) < 4.0 * abs(I_dry[0] - I0[0]) / 5.0 / \
+        I_dry[0] * dt
     assert float(veh.mass(100.0)) == m_dry
     np.testing.assert_allclose(np.asarray(veh.inertia(100.0)), np.diag(I_dry), rtol=1e-12)
     assert float(veh.mass_rate(6.0)) == 0.0 and float(veh.mass_rate(4.0)) == mdot
