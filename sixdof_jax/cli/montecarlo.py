@@ -1,0 +1,102 @@
+"""``sixdof montecarlo CASE --samples N --seed S --out DIR``: a dispersion analysis of a case.
+
+The dispersions are the case file's ``[dispersions]`` table (``docs/montecarlo.md``). Writes
+``DIR/manifest.json``, ``DIR/chunks/*.npz`` (as chunks finish), ``DIR/samples.csv``,
+``DIR/statistics.json`` and, unless ``--no-plots``, ``DIR/footprint.png`` and
+``DIR/histograms.png``. Exit status: 0 when every sample ended normally, 1 when some samples
+were flagged bad (the outputs are still written) or the outputs cannot be written, 2 for a bad
+command line, case file or ``[dispersions]`` table.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from sixdof_jax.cli._common import err as _err
+
+
+def add_parser(sub) -> None:
+    r = sub.add_parser("montecarlo", help="a Monte Carlo dispersion analysis of a case",
+                       description="Run the dispersions of a case's [dispersions] table in "
+                                   "vmapped chunks; write per-sample results, statistics "
+                                   "and plots.")
+    r.add_argument("case", help="a case file (.toml) or the name of a shipped case")
+    r.add_argument("--samples", required=True, type=int, metavar="N", help="sample count")
+    r.add_argument("--seed", required=True, type=int, metavar="S",
+                   help="seed: sample i is a pure function of (S, i)")
+    r.add_argument("--out", required=True, type=Path, metavar="DIR", help="output directory")
+    r.add_argument("--memory-gb", type=float, default=None, metavar="G",
+                   help="memory budget that sizes the chunks (default: a quarter of RAM)")
+    r.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="samples per chunk (overrides --memory-gb)")
+    r.add_argument("--resume", action="store_true",
+                   help="finish a run in DIR: only the chunks not written yet")
+    r.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the chunks on this Dask distributed scheduler")
+    r.add_argument("--probabilities", type=float, nargs="+", default=[0.5, 0.9, 0.99],
+                   metavar="P", help="probabilities of the footprint ellipses")
+    r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(args) -> int:
+    from sixdof_jax.io import CaseError, load_case
+
+    if args.samples is None or args.samples < 1:
+        _err(f"--samples must be a positive integer, got {args.samples}")
+        return 2
+    if args.seed < 0:
+        _err(f"--seed must be a non-negative integer, got {args.seed}")
+        return 2
+    if args.chunk is not None and args.chunk < 1:
+        _err(f"--chunk must be a positive integer, got {args.chunk}")
+        return 2
+    if args.memory_gb is not None and not args.memory_gb > 0:
+        _err(f"--memory-gb must be > 0, got {args.memory_gb}")
+        return 2
+    if any(not 0 < p < 1 for p in args.probabilities):
+        _err(f"--probabilities must be in (0, 1), got {args.probabilities}")
+        return 2
+    try:
+        case = load_case(args.case)
+        from sixdof_jax.batch.dispersions import load_dispersions
+
+        dispersions = load_dispersions(case)
+    except CaseError as e:
+        _err(str(e))
+        return 2
+    if not dispersions:
+        _err(f"case {case.name!r} has no [dispersions] table: nothing to disperse "
+             f"(docs/montecarlo.md)")
+        return 2
+
+    from sixdof_jax.batch import montecarlo as mc
+
+    wall0 = time.perf_counter()
+    try:
+        res = mc.run(case, dispersions, n_samples=args.samples, seed=args.seed, out_dir=args.out,
+                     chunk=args.chunk, memory_gb=args.memory_gb, resume=args.resume,
+                     scheduler=args.scheduler, progress=not args.no_progress,
+                     plots=not args.no_plots, probabilities=tuple(args.probabilities))
+    except ValueError as e:
+        _err(str(e))
+        return 2
+    except OSError as e:
+        _err(f"cannot write outputs to {str(args.out)!r}: {e}")
+        return 1
+    wall = time.perf_counter() - wall0
+    st = res.stats
+    print(f"case {case.name}: {st['n_samples']} samples, seed {args.seed}, {wall:.2f} s wall "
+          f"({st['n_samples'] / wall:.1f} samples/s, compile included)")
+    print("  events: " + ", ".join(f"{k} {v}" for k, v in st["events"].items()))
+    fp = st["footprint"]
+    for e in fp["ellipses"]:
+        print(f"  {fp['of']} {100 * e['p']:g} % ellipse: semi-axes {e['semi_major']:.4g} x "
+              f"{e['semi_minor']:.4g} m, major axis {e['angle_deg']:.1f} deg from north")
+    print("  wrote " + ", ".join(str(p) for p in res.files))
+    if st["n_bad"]:
+        _err(f"{st['n_bad']} samples ended non-finite or on a failed oracle (flagged 'bad' in "
+             f"samples.csv; first: {st['bad_samples'][:10]})")
+        return 1
+    return 0
