@@ -86,6 +86,8 @@ _VEHICLE_KEYS = {  # Vehicle.create argument -> its case-file spellings {key: sc
     "L_m": {"L_m": 1.0, "L_ft": FT_M},
     "b_m": {"b_m": 1.0, "b_ft": FT_M},
     "c_m": {"c_m": 1.0, "c_ft": FT_M},
+    "m_dry_kg": {"m_dry_kg": 1.0, "m_dry_slug": SLUG_KG},
+    "I_dry_B_kg_m2": {"I_dry_B_kg_m2": 1.0, "I_dry_B_slug_ft2": SLUG_FT2},
 }
 VEHICLE_KEYS = [k for spellings in _VEHICLE_KEYS.values() for k in spellings] + [
     "mdot_kg_s", "Idot_B_kg_m2_s", "t_ref_s"]
@@ -99,8 +101,8 @@ def vehicle(t: Table) -> Vehicle:
     args, used = {}, {}
     for arg, spellings in _VEHICLE_KEYS.items():
         required = arg in what
-        if arg == "I_B_kg_m2":
-            k, v = t.array_alternatives(spellings, [(3,), (3, 3)], required=True,
+        if arg in ("I_B_kg_m2", "I_dry_B_kg_m2"):
+            k, v = t.array_alternatives(spellings, [(3,), (3, 3)], required=arg in what,
                                         what="inertia")
         else:
             k, v = t.alternatives(spellings, required=required, what=what.get(arg, "value"),
