@@ -129,7 +129,8 @@ def main(argv=None) -> int:
     rss = peak_rss_gib()
     n_bad = res.stats["n_bad"]
 
-    # Python loop over single jitted trajectories
+    # Python loop over single jitted trajectories (draw, apply and propagate in one jit)
+    @jax.jit
     def one(i):
         m, x = D.apply(disp, case.model, case.x0, case.t0, D.draw(disp, args.seed, i))
         return propagate(m, x, dt=case.dt, n_steps=n_steps, save_every=case.save_every,
