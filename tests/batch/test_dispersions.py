@@ -170,3 +170,17 @@ def _val(v):
     if isinstance(v, list):
         return "[" + ", ".join(_val(x) for x in v) + "]"
     return repr(v)
+
+
+def test_atmosphere_scales_in_closed_form():
+    from sixdof_jax.env.atmosphere import Atmosphere, air_state
+
+    p, T, R = 19870.0, 294.2, 287.05287
+    atm = Atmosphere.constant(p, T)
+    nominal = air_state(atm, 0.0)
+    assert float(nominal.rho) == p / (R * T)  # the scales at 1 change nothing, bit for bit
+    s = air_state(sj.replace(atm, {"rho_scale": 1.1, "T_scale": 0.9}), 0.0)
+    assert float(s.T) == pytest.approx(0.9 * T, rel=1e-15)
+    assert float(s.rho) == pytest.approx(1.1 * p / (R * 0.9 * T), rel=1e-14)
+    assert float(s.a) == pytest.approx(math.sqrt(1.4 * R * 0.9 * T), rel=1e-14)
+    assert float(s.p) == p
