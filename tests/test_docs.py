@@ -110,7 +110,7 @@ def test_readme_python_snippets_run_as_printed(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     out = res.stdout.split("\n")
     # the first snippet prints the event, ok and the end time of NESC case 6
-    assert out[0].startswith("final_time True 30.0"), res.stdout
+    assert out[0].startswith("completed True 30.0"), res.stdout
     # d(final altitude)/dC_D is positive (more drag, slower fall, higher at t_final)
     assert float(out[1]) > 0.0, res.stdout
     assert out[2] == "(100,) True", res.stdout
