@@ -434,3 +434,31 @@ def initial(t: Table, planet: Planet, integ: dict) -> State:
         omega_B=omega, rates=frame, attitude=integ["attitude"], t0=integ["t0"], north=north,
         east=east,
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# [aero] model = "surrogate_scaled" (range-fit parameter model, sixdof_jax/aero/scaled.py)
+
+
+def _scaled_keys():
+    from oracles.surrogates import SURROGATES
+
+    fields = {f for s in SURROGATES.values() for f in s.Params._fields}
+    return ["name", "params", *sorted(f"scale_{f}" for f in fields)]
+
+
+@register("aero", "surrogate_scaled", keys=_scaled_keys())
+def _aero_surrogate_scaled(t: Table):
+    from sixdof_jax.aero.scaled import ScaledSurrogate
+
+    scale_keys = [k for k in t.data if k.startswith("scale_")]
+    base = _aero_surrogate(Table(t.source, t.name, {k: v for k, v in t.data.items()
+                                                     if k not in scale_keys}))
+    fields = type(base.params)._fields
+    for k in scale_keys:
+        if k[len("scale_"):] not in fields:
+            raise t.error(k, f"surrogate {base.name!r} has no parameter "
+                             f"{k[len('scale_'):]!r}; accepted: "
+                             f"{', '.join('scale_' + f for f in fields)}")
+    scales = {f: f64(t.number(f"scale_{f}", default=1.0)) for f in fields}
+    return ScaledSurrogate(surrogate=base, scales=scales)

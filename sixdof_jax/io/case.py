@@ -30,7 +30,8 @@ from sixdof_jax.io.reader import CaseError, Table, hint, typename
 __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_path",
            "list_vehicles", "TABLES"]
 
-TABLES = ("vehicle", "planet", "atmosphere", "wind", "aero", "initial", "integration")
+TABLES = ("vehicle", "planet", "atmosphere", "wind", "aero", "initial", "integration",
+          "fit")  # [fit]: sixdof_jax/estimate/config.py (ignored by runs)
 
 
 class Case(NamedTuple):
