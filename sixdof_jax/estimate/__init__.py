@@ -8,11 +8,11 @@
 """
 
 from sixdof_jax.estimate.config import load_fit_case, parse_fit_case
-from sixdof_jax.estimate.fit import FitError, FitResult, FitSettings, fit
+from sixdof_jax.estimate.fit import FitError, FitResult, FitSettings, fit, predict
 from sixdof_jax.estimate.parameters import INITIAL, ParameterError
 from sixdof_jax.estimate.rangedata import RangeData, RangeDataError, range_data, read_range_csv
 from sixdof_jax.estimate.report import fit_summary, write_outputs
 
-__all__ = ["fit", "FitSettings", "FitResult", "FitError", "ParameterError", "INITIAL",
+__all__ = ["fit", "predict", "FitSettings", "FitResult", "FitError", "ParameterError", "INITIAL",
            "RangeData", "RangeDataError", "read_range_csv", "range_data", "load_fit_case",
            "parse_fit_case", "fit_summary", "write_outputs"]

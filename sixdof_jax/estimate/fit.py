@@ -374,8 +374,12 @@ def _lm(theta, problem, rho, weights, settings, sig_of):
     return theta, r, J, pred, it, converged, msg, nfev
 
 
-def fit(model, shots: list[RangeData], settings: FitSettings = FitSettings()) -> FitResult:
+def fit(model, shots: list[RangeData], settings: FitSettings = FitSettings(), *,
+        initial=None) -> FitResult:
     """Fit aero parameters and initial states to one or more shots' station data.
+
+    A multiple fit converges fastest from single fits: fit each shot alone, then pass the
+    single fits' initial states as ``initial`` and a model with their mean aero values.
 
     Arguments:
         model: a flat-planet :class:`~sixdof_jax.core.model.Model` whose aero values are the
@@ -383,6 +387,8 @@ def fit(model, shots: list[RangeData], settings: FitSettings = FitSettings()) ->
         shots: one :class:`~sixdof_jax.estimate.rangedata.RangeData` per shot; all share the
             aero parameters, each has its own initial state.
         settings: :class:`FitSettings`.
+        initial: optional (S, 12) initial-state guesses (SI, ``INITIAL`` order), one row per
+            shot, replacing the guesses from the stations (``settings.initial`` still wins).
 
     Returns:
         A :class:`FitResult`.
@@ -406,6 +412,15 @@ def fit(model, shots: list[RangeData], settings: FitSettings = FitSettings()) ->
     _check(settings, shots, layout)
     shot_data, n_steps = _stack(shots, settings.sigma, settings.dt_s)
     base = np.stack([guess_initial(s.t_s, s.y, settings.initial) for s in shots])
+    if initial is not None:
+        initial = np.asarray(initial, dtype=float)
+        if initial.shape != base.shape or not np.all(np.isfinite(initial)):
+            raise FitError(f"initial must be finite, of shape {base.shape}, got "
+                           f"{initial.shape}")
+        keep = [INITIAL.index(k) for k in (settings.initial or {})]
+        initial = initial.copy()
+        initial[:, keep] = base[:, keep]
+        base = initial
     problem = _Problem(model, layout, base, shot_data, n_steps)
     theta0 = np.concatenate([aero_values(model, layout), base.reshape(-1)[layout.init_index()]])
     rho, weights = _loss_fns(settings.loss, settings.loss_scale)
@@ -473,4 +488,31 @@ def fit(model, shots: list[RangeData], settings: FitSettings = FitSettings()) ->
         model=fitted_model, shots=list(shots))
 
 
-__all__ += ["ParameterError", "INITIAL"]
+def predict(model, init, t_s, settings: FitSettings = FitSettings()) -> np.ndarray:
+    """Station values (K, 6) of one shot: ``x, y, z`` [m], ``phi, theta, psi`` [rad].
+
+    What the fit compares with the data (same propagation, step and interpolation, and the
+    same compiled function as a fit with ``settings.free``), e.g. to make synthetic data.
+
+    Arguments:
+        model: the model (its aero values are used).
+        init: the 12 initial-state components (SI, ``INITIAL`` order) at ``t_s[0]``.
+        t_s: (K,) strictly increasing station times [s].
+        settings: ``free``, ``fixed_initial`` and ``dt_s`` select the compiled function.
+    """
+    from sixdof_jax.estimate.parameters import aero_parameters
+    from sixdof_jax.estimate.rangedata import range_data
+
+    t_s = np.asarray(t_s, dtype=float)
+    free = tuple(aero_parameters(model.aero)) if settings.free is None else tuple(settings.free)
+    layout = make_layout(model.aero, free, tuple(settings.fixed_initial), ["shot"])
+    dummy = range_data(t_s, np.zeros((t_s.size, 6)))
+    data, n_steps = _stack([dummy], settings.sigma, settings.dt_s)
+    init = np.asarray(init, dtype=float)
+    theta = np.concatenate([aero_values(model, layout), init[layout.init_index()]])
+    _, _, pred = _shot_jacobian(jnp.asarray(theta), model, jnp.asarray(init), data[0],
+                                layout.paths, layout.free_init[0], n_steps)
+    return np.asarray(pred)
+
+
+__all__ += ["ParameterError", "INITIAL", "predict"]

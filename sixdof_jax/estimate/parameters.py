@@ -154,32 +154,42 @@ def initial_state_from(init) -> State:
 def guess_initial(t_s, y, given: dict | None = None, n_fit: int = 4) -> np.ndarray:
     """Initial-state guesses (SI, ``INITIAL`` order) at ``t_s[0]`` from the first stations.
 
-    Position and velocity: a quadratic (three or fewer stations: linear) least-squares fit
-    in time through the first ``n_fit + 2`` measured stations, evaluated at ``t_s[0]``.
-    Angles: the mean of the first ``n_fit`` measured values (roll unwrapped, then a linear
-    fit, whose slope is the roll-rate guess); an angle never measured: 0. ``q, r``: 0.
-    ``given`` (SI) overrides any component.
+    Position and velocity: a quadratic least-squares fit in time through the first
+    ``n_fit + 2`` measured stations (linear for two, constant for one), value and slope at
+    ``t_s[0]``. Pitch and yaw: the quadratic through the first three measured values, roll:
+    a line through the first ``n_fit`` (unwrapped); an angle never measured: 0. The body
+    rates follow from the Euler-angle slopes by inverting eq. (4). ``given`` (SI) overrides
+    any component.
     """
     t = np.asarray(t_s, float) - float(t_s[0])
     y = np.asarray(y, float)
     out = np.zeros(12)
-    for j in range(3):
-        ok = np.flatnonzero(np.isfinite(y[:, j]))[: n_fit + 2]
-        if ok.size:
-            deg = min(2, ok.size - 1)
-            c = np.polyfit(t[ok], y[ok, j], deg) if deg else np.array([y[ok[0], j]])
-            out[j] = np.polyval(c, 0.0)
-            out[3 + j] = np.polyval(np.polyder(c), 0.0) if deg else 0.0
-    for j in range(3):
-        ok = np.flatnonzero(np.isfinite(y[:, 3 + j]))[:n_fit]
+    rates = np.zeros(3)  # Euler-angle rates
+
+    def poly(j, n, deg_max):
+        ok = np.flatnonzero(np.isfinite(y[:, j]))[:n]
         if not ok.size:
-            continue
-        a = np.unwrap(y[ok, 3 + j])
-        if j == 0 and ok.size > 1:
-            c = np.polyfit(t[ok], a, 1)
-            out[6], out[9] = np.polyval(c, 0.0), c[0]
-        else:
-            out[6 + j] = a.mean()
+            return 0.0, 0.0
+        vals = np.unwrap(y[ok, j]) if j >= 3 else y[ok, j]
+        deg = min(deg_max, ok.size - 1)
+        if deg == 0:
+            return float(vals[0]), 0.0
+        c = np.polyfit(t[ok], vals, deg)
+        return float(np.polyval(c, 0.0)), float(np.polyval(np.polyder(c), 0.0))
+
+    for j in range(3):
+        out[j], out[3 + j] = poly(j, n_fit + 2, 2)
+    out[6], rates[0] = poly(3, n_fit, 1)
+    out[7], rates[1] = poly(4, 3, 2)
+    out[8], rates[2] = poly(5, 3, 2)
     for k, v in (given or {}).items():
         out[INITIAL.index(k)] = v
+    phi, th = out[6], out[7]
+    sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
+    guessed = np.array([rates[0] - st * rates[2],
+                        cf * rates[1] + sf * ct * rates[2],
+                        -sf * rates[1] + cf * ct * rates[2]])
+    for j, c in enumerate(("p", "q", "r")):
+        if c not in (given or {}):
+            out[9 + j] = guessed[j]
     return out

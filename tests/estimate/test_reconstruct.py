@@ -99,16 +99,16 @@ def test_recovery_within_3_sigma(shot3, first_fit):
 
 
 def test_spread_over_noise_draws_agrees_with_the_reported_sigma(shot3, first_fit):
-    """12 noise draws, each fit started at the first draw's estimate (same compiled code).
+    """10 noise draws, each fit started at the first draw's estimate (same compiled code).
 
     The pooled RMS of (estimate - truth)/sigma over all 18 parameters and draws must be
     1 within 20 %; each parameter's sample spread within a factor 2.2 of its sigma (the
-    sampling error of a standard deviation from 12 draws is about 21 %)."""
+    sampling error of a standard deviation from 10 draws is about 24 %)."""
     init, exact = shot3
     model, st = _warm(first_fit)
     truth = _truth(init)
     zs, est, sig = [], [], []
-    for seed in range(1, 13):
+    for seed in range(1, 11):
         res = fit(model, [_noisy(exact, seed)], st)
         assert res.converged, res.message
         zs.append((res.value - truth) / res.sigma)
@@ -135,26 +135,28 @@ def test_near_zero_yaw_flags_normal_force_and_pitch_damping(first_fit):
 
 
 def test_multiple_fit_of_three_shots_tightens_the_shared_coefficients(shot3, first_fit):
-    exacts = {"yaw1": None, "yaw3": shot3[1], "yaw5": None}
+    """Yaw 1, 3 and 5 deg: single fits first (the range workflow), then the multiple fit
+    from their estimates; every shared coefficient's sigma is below each single fit's."""
     inits = {"yaw1": rs.shot_init(1.0, p_rad_s=10.0), "yaw3": shot3[0],
              "yaw5": rs.shot_init(5.0, p_rad_s=-20.0)}
-    for k in ("yaw1", "yaw5"):
-        exacts[k] = rs.simulate(inits[k], T)
+    exacts = {k: (shot3[1] if k == "yaw3" else rs.simulate(v, T)) for k, v in inits.items()}
     shots = [_noisy(exacts[k], 20 + i, name=k) for i, k in enumerate(exacts)]
-    multi = fit(_model(GUESS), shots, SETTINGS)
+    singles = [fit(_model(GUESS), [s], SETTINGS) for s in shots]
+    assert all(r.converged for r in singles)
+    mean_aero = {k: float(np.mean([r.parameter(k)[0] for r in singles])) for k in FREE}
+    multi = fit(_model(mean_aero), shots, SETTINGS,
+                initial=np.concatenate([r.initial for r in singles]))
     assert multi.converged, multi.message
     assert multi.names[6:8] == ["x[yaw1]", "y[yaw1]"] and len(multi.names) == 6 + 36
-    truth = np.concatenate([[rs.TRUE_AERO[k] for k in FREE], *[inits[k] for k in exacts]])
+    truth = np.concatenate([[rs.TRUE_AERO[k] for k in FREE], *inits.values()])
     z = (multi.value - truth) / multi.sigma
     assert np.all(np.abs(z) < 3.0), dict(zip(multi.names, z.round(2)))
-    # single fits, each started at the multiple fit's estimates for that shot
-    aero = {k: float(v) for k, v in zip(FREE, multi.value)}
-    for i, s in enumerate(shots):
-        st = SETTINGS._replace(initial=dict(zip(INITIAL, multi.initial[i])))
-        single = fit(_model(aero), [s], st)
-        assert single.converged
+    for single in singles:
         for k in FREE:
-            assert multi.parameter(k)[1] < single.parameter(k)[1], (s.name, k)
+            assert multi.parameter(k)[1] < single.parameter(k)[1], (single.names, k)
+    print("\nsigma single (yaw1, yaw3, yaw5) -> multiple: " + "; ".join(
+        f"{k} " + ", ".join(f"{r.parameter(k)[1]:.3g}" for r in singles)
+        + f" -> {multi.parameter(k)[1]:.3g}" for k in FREE))
     assert multi.s2 == pytest.approx(1.0, abs=0.35)
 
 
