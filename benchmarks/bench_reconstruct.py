@@ -54,6 +54,12 @@ def _case(aero):
         "integration": {"dt_s": 1e-3, "n_steps": 1}})
 
 
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -73,8 +79,11 @@ def main() -> None:
     lay_all = make_layout(truth_model.aero, tuple(TRUE), (), ["s"])
     data, n = F._stack([range_data(t, np.zeros((25, 6)))], settings.sigma, settings.dt_s)
     th_true = jnp.asarray(np.concatenate([[TRUE[k] for k in TRUE], init]))
+    t0 = time.perf_counter()  # compiles the fit's function when --free is the default
     _, _, exact = F._shot_jacobian(th_true, truth_model, jnp.asarray(init), data[0],
                                    lay_all.paths, lay_all.free_init[0], n)
+    jax.block_until_ready(exact)
+    compile_first = time.perf_counter() - t0
     sig = np.array(settings.sigma)
     rng = np.random.default_rng(0)
     y = np.asarray(exact) + rng.normal(0.0, 1.0, (25, 6)) * sig
@@ -83,19 +92,7 @@ def main() -> None:
     shot = range_data(t, y, name="shot")
     guess = _case({k: 1.1 * v for k, v in TRUE.items()}).model
 
-    # --- exact Jacobians
-    t0 = time.perf_counter()
-    res = F.fit(guess, [shot], settings)
-    compile_jax = time.perf_counter() - t0
-    times = []
-    for _ in range(a.repeats):
-        t0 = time.perf_counter()
-        res = F.fit(guess, [shot], settings)
-        times.append(time.perf_counter() - t0)
-    wall_jax = statistics.median(times)
-    compile_jax -= wall_jax
-
-    # --- finite differences on the same residual function
+    # --- the baseline's residual function: the same whitened residual, jitted alone
     lay = make_layout(guess.aero, free, fixed, ["shot"])
     d1, n1 = F._stack([shot], settings.sigma, settings.dt_s)
     base = jnp.asarray(guess_initial(shot.t_s, shot.y))
@@ -111,15 +108,32 @@ def main() -> None:
     t0 = time.perf_counter()
     resid(th0)
     compile_fd = time.perf_counter() - t0
-    times, out = [], None
-    for _ in range(a.repeats):
+    # the exact Jacobian's compile (residual + jacfwd in one function): the first call
+    t0 = time.perf_counter()
+    F.predict(guess, guess_initial(shot.t_s, shot.y), t, settings)
+    compile_jax = max(time.perf_counter() - t0, compile_first)
+
+    def run_fd():
         count[0] = 0
+        return least_squares(resid, th0, jac="2-point", method="trf", x_scale="jac",
+                             xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=2000)
+
+    # interleaved repeats: these machines are shared, the load drifts
+    t_jax, t_fd = [], []
+    for _ in range(a.repeats):
         t0 = time.perf_counter()
-        out = least_squares(resid, th0, jac="2-point", method="trf", x_scale="jac",
-                            xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=2000)
-        times.append(time.perf_counter() - t0)
-    wall_fd = statistics.median(times)
+        res = F.fit(guess, [shot], settings)
+        t_jax.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        out = run_fd()
+        t_fd.append(time.perf_counter() - t0)
+    wall_jax, wall_fd = statistics.median(t_jax), statistics.median(t_fd)
     n_res_fd = count[0]
+    # cost of one evaluation of each kind, after compile (median of 10)
+    jth = jnp.asarray(th0)
+    t_r = statistics.median([_timed(lambda: resid_j(jth)) for _ in range(10)])
+    t_j = statistics.median([_timed(lambda: F._shot_jacobian(
+        jth, guess, base, d1[0], lay.paths, lay.free_init[0], n1)) for _ in range(10)])
 
     dz = np.abs(out.x - res.value) / res.sigma
     print(f"# range fit: {lay.n} parameters ({', '.join(lay.names())}), 25 stations, "
@@ -135,6 +149,8 @@ def main() -> None:
           f"({res.names[int(np.argmax(dz))]}); cost jax {res.cost:.6f}, fd {out.cost:.6f}; "
           f"converged: jax {res.converged} ({res.message}), fd {out.status > 0} "
           f"({out.message})")
+    print(f"# one residual {t_r * 1e3:.1f} ms; one residual + jacfwd Jacobian {t_j * 1e3:.1f} ms "
+          f"({t_j / t_r:.1f} residuals; a 2-point FD Jacobian costs {lay.n} residuals)")
     print("# iter: LM iterations (jax) / Jacobian evaluations (fd); res_evals: every residual "
           "evaluation, those of the FD Jacobians included; jax evaluates r and J together")
 
