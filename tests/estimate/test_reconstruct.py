@@ -126,7 +126,11 @@ def test_spread_over_noise_draws_agrees_with_the_reported_sigma(shot3, first_fit
 def test_near_zero_yaw_flags_normal_force_and_pitch_damping(first_fit):
     init = rs.shot_init(0.02)
     exact = rs.simulate(init, T)
-    res = fit(_model(GUESS), [_noisy(exact, 7)], SETTINGS)
+    # at most 25 iterations: the flags come from the Jacobian wherever the fit stops (poorly
+    # determined directions make Levenberg-Marquardt slow), and they bound the CI time
+    res = fit(_model(GUESS), [_noisy(exact, 7)], SETTINGS._replace(max_iterations=25))
+    print(f"\nnear-zero yaw: {res.iterations} iterations, converged {res.converged}; "
+          + "; ".join(res.warnings))
     assert {"C_Na", "C_mq", "C_X2"} <= set(res.poorly_determined), res.warnings
     assert "C_X0" not in res.poorly_determined
     assert any("C_Na" in w and "poorly determined" in w for w in res.warnings)
