@@ -30,6 +30,7 @@ COMMANDS = {
     "run": "sixdof_jax.cli.run",
     "cases": "sixdof_jax.cli.cases",
     "montecarlo": "sixdof_jax.cli.montecarlo",
+    "reconstruct": "sixdof_jax.cli.reconstruct",
 }
 
 

@@ -31,7 +31,8 @@ __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_pa
            "list_vehicles", "TABLES"]
 
 TABLES = ("vehicle", "planet", "atmosphere", "wind", "aero", "initial", "integration",
-          "dispersions")  # [dispersions]: read by sixdof_jax.batch.dispersions (Monte Carlo)
+          "dispersions",  # [dispersions]: read by sixdof_jax.batch.dispersions (Monte Carlo)
+          "fit")  # [fit]: sixdof_jax/estimate/config.py (ignored by runs)
 
 
 class Case(NamedTuple):
