@@ -21,6 +21,9 @@ class SurrogateOracle:
     """
 
     stateless = True
+    #: accepts array-valued requests (fields of shape (B,)) and answers C of shape (6, B), so the
+    #: callback bridge may use vmap_method="expand_dims"/"broadcast_all" (one call per batch)
+    batched = True
 
     def __init__(self, name: str, params=None):
         from .surrogates import SURROGATES
@@ -34,8 +37,17 @@ class SurrogateOracle:
 
     def evaluate(self, request: OracleRequest) -> OracleReply:
         self.n_calls += 1
-        C, out_of_range = self.module.coefficients(request.fc, self.params, xp=np)
-        return OracleReply(C=np.asarray(C, dtype=float), status=int(bool(out_of_range)))
+        if np.ndim(request.fc.mach) == 0:
+            C, out_of_range = self.module.coefficients(request.fc, self.params, xp=np)
+            return OracleReply(C=np.asarray(C, dtype=float), status=int(bool(out_of_range)))
+        # a batch: the surrogates' table lookups take one condition at a time in numpy, so the
+        # rows are evaluated in turn here (one bridge call for the whole batch)
+        fcs = np.broadcast_arrays(*[np.asarray(v, dtype=float) for v in request.fc])
+        rows = [self.module.coefficients(type(request.fc)(*[v[i] for v in fcs]), self.params,
+                                         xp=np) for i in range(fcs[0].shape[0])]
+        C = np.stack([np.asarray(c, dtype=float) for c, _ in rows], axis=1)
+        status = np.array([int(bool(o)) for _, o in rows])
+        return OracleReply(C=C, status=status)
 
     def __repr__(self) -> str:
         return f"SurrogateOracle({self.name!r})"

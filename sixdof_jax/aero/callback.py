@@ -4,16 +4,26 @@
 an :class:`~oracles.interface.OracleRequest` to a Python oracle object through
 ``jax.pure_callback`` and returns its coefficients.
 
-* **vmap**: ``vmap_method="sequential"`` (the default and the stated behaviour): under
-  ``jax.vmap`` the oracle is called once per batch member, in order, with unbatched values.
-  This is the only safe choice for an oracle that is a single process (a CFD solver). An
-  oracle that accepts batched inputs may be used with ``"expand_dims"`` or
-  ``"broadcast_all"`` (see ``jax.pure_callback``).
-* **Derivatives**: the call is wrapped in ``jax.custom_jvp``; the tangent is computed in JAX as
-  ``J @ ḟc`` with ``J = dC/d(fc)`` (6 × 12) fetched by a second callback, either the
-  oracle's own ``jacobian(request)`` or central finite differences of ``evaluate`` (valid for
-  stateless oracles only; a stateful oracle without ``jacobian`` raises). Reverse mode
-  (``jax.grad``) transposes the linear map ``J @ ·``.
+* **Failures**: an oracle that raises, or returns a malformed or non-finite reply, gives a
+  *failed step* (status ``STATUS_FAILED``, NaN coefficients): the run ends with the
+  ``oracle_failed`` event and keeps every accepted step. The error (exception type and message,
+  step index, time) is kept on the Python side: :func:`oracle_errors` returns it for every
+  ``Callback`` of a model's aero tree.
+* **vmap**: ``vmap_method="sequential"`` (default): under ``jax.vmap`` the oracle is called once
+  per batch member, in order, with unbatched values; the only safe choice for an oracle that is
+  a single process (a CFD solver). ``"expand_dims"`` / ``"broadcast_all"`` call the oracle once
+  per batch with array-valued requests: allowed only for an oracle that declares
+  ``batched = True`` (its ``evaluate`` takes a request whose fields are arrays of shape (B,)
+  and returns ``C`` of shape (6, B), one row per coefficient, and a status of shape () or (B,)).
+* **Derivatives**: ``jax.custom_jvp`` with the tangent computed in JAX as the sum of
+  ``J_g @ ġ`` over the inputs ``g`` that carry a tangent: the flight condition (J 6 × 12), the
+  time ``t`` (6,), the step ``dt`` (6,) and each pose leaf (6, *shape). Each J comes from a second
+  callback: the oracle's own ``jacobian(request)`` for the inputs it lists in ``jacobian_wrt``
+  (default ``("fc",)``; a dict reply ``{"fc": .., "t": .., "dt": .., "pose": {leaf: ..}}``, or a
+  bare (6, 12) array for ``fc``), else central finite differences of ``evaluate`` (stateless
+  oracles only). A tangent reaching an input with neither raises a ``ValueError`` at trace time
+  naming the input. Reverse mode transposes the linear map. Second derivatives raise a
+  ``ValueError``: the fetched J has no derivative.
 * **Re-execution**: JAX may run a callback more than once (``jax.checkpoint``, ``grad``) or
   not at all (unused result). A stateful oracle must therefore key its answers by step index
   (docs/design.md section 5); the bridge passes ``ctx.step`` along for that.
@@ -21,50 +31,141 @@ an :class:`~oracles.interface.OracleRequest` to a Python oracle object through
 
 from __future__ import annotations
 
-import functools
-from typing import Any
+import dataclasses
+import math
+import threading
+import weakref
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 
-from oracles.interface import (
-    FLIGHT_CONDITION_FIELDS,
-    FlightCondition,
-    OracleReply,
-    OracleRequest,
-)
+from oracles.interface import FLIGHT_CONDITION_FIELDS, STATUS_FAILED, FlightCondition, OracleReply, OracleRequest
 from oracles.jacobian import central_difference_jacobian
 
-from sixdof_jax._pytree import pytree_dataclass, static
 from sixdof_jax.aero.base import AeroContext, AeroResult
 
-__all__ = ["Callback", "VMAP_METHODS"]
+__all__ = ["Callback", "VMAP_METHODS", "OracleError", "oracle_errors", "clear_oracle_errors"]
 
 VMAP_METHODS = ("sequential", "expand_dims", "broadcast_all")
 JACOBIANS = ("auto", "oracle", "fd", "none")
 _N_FC = len(FLIGHT_CONDITION_FIELDS)
+_MAX_ERRORS = 32  # per oracle: the first failure matters, later ones are usually its echo
 
 
-@pytree_dataclass
+# ---------------------------------------------------------------------------------------------
+# the error record
+
+
+class OracleError(NamedTuple):
+    """One failure of an oracle call, as the bridge caught it."""
+
+    step: int  #: the step index of the request
+    t: float  #: its time [s]
+    type: str  #: exception class name
+    message: str
+
+    def __str__(self) -> str:
+        return f"oracle failed at step {self.step} (t = {self.t:.6g} s): {self.type}: {self.message}"
+
+
+_ERRORS: dict[int, list] = {}
+_ERRORS_LOCK = threading.Lock()
+
+
+def _record(oracle, step, t, exc: BaseException) -> None:
+    key = id(oracle)
+    with _ERRORS_LOCK:
+        if key not in _ERRORS:
+            _ERRORS[key] = []
+            try:  # drop the record with the oracle (weakly keyed where the object allows it)
+                weakref.finalize(oracle, _ERRORS.pop, key, None)
+            except TypeError:
+                pass
+        errs = _ERRORS[key]
+        if len(errs) < _MAX_ERRORS:
+            errs.append(OracleError(int(step), float(t), type(exc).__name__, str(exc)))
+
+
+def _oracles_in(obj) -> list:
+    from sixdof_jax.aero.tree import callbacks
+
+    if hasattr(obj, "aero"):
+        obj = obj.aero
+    if isinstance(obj, Callback) or hasattr(obj, "terms"):
+        return [cb.oracle for cb in callbacks(obj)]
+    return [obj]
+
+
+def oracle_errors(obj) -> list[OracleError]:
+    """The recorded failures of the oracles of ``obj``, oldest first.
+
+    Arguments:
+        obj: a :class:`~sixdof_jax.core.model.Model`, an aero model (a ``Callback`` anywhere in
+            a tree of ``Sum``) or an oracle object.
+
+    Returns:
+        A list of :class:`OracleError` (empty when nothing failed since the last
+        :func:`clear_oracle_errors`).
+    """
+    with _ERRORS_LOCK:
+        return [e for o in _oracles_in(obj) for e in _ERRORS.get(id(o), [])]
+
+
+def clear_oracle_errors(obj) -> None:
+    """Forget the recorded failures of the oracles of ``obj`` (as for :func:`oracle_errors`)."""
+    with _ERRORS_LOCK:
+        for o in _oracles_in(obj):
+            _ERRORS.pop(id(o), None)
+
+
+# ---------------------------------------------------------------------------------------------
+# the aero model
+
+
+class _Identity:
+    """Static key for an oracle object: hashed and compared by identity (also when unhashable)."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj):
+        self.obj = obj
+
+    def __hash__(self):
+        return id(self.obj)
+
+    def __eq__(self, other):
+        return isinstance(other, _Identity) and other.obj is self.obj
+
+
+@dataclasses.dataclass(frozen=True)
 class Callback:
     """Aero model that asks a numpy oracle object through ``jax.pure_callback``.
 
     Attributes:
         oracle: the oracle object (``evaluate(request) -> OracleReply``; optional
-            ``jacobian(request)`` and ``stateless``). Static: hashed by identity.
-        jacobian: ``"auto"`` (the oracle's ``jacobian`` if it has one, else finite
-            differences), ``"oracle"``, ``"fd"`` or ``"none"`` (differentiating raises).
-        fd_rel_step: finite-difference step, relative to ``1 + |fc_j|``.
-        vmap_method: how ``jax.vmap`` calls the oracle (see module docstring).
+            ``jacobian(request)``, ``jacobian_wrt``, ``stateless``, ``batched``). Static, keyed by
+            identity (an unhashable object is fine).
+        jacobian: ``"auto"`` (the oracle's ``jacobian`` for the inputs it declares, finite
+            differences for the rest), ``"oracle"``, ``"fd"`` or ``"none"`` (differentiating
+            raises).
+        fd_rel_step: finite-difference step, relative to ``1 + |x_j|``.
+        vmap_method: how ``jax.vmap`` calls the oracle (module docstring).
         frame_reference: a :class:`sixdof_jax.cfd.frames.FrameReference` to send the CFD pose
             with each request, or ``None``.
+
+    Raises:
+        TypeError: the oracle has no ``evaluate``.
+        ValueError: an unknown ``jacobian``/``vmap_method``, or a batched ``vmap_method`` for an
+            oracle that does not declare ``batched = True``.
     """
 
-    oracle: Any = static()
-    jacobian: str = static("auto")
-    fd_rel_step: float = static(1e-6)
-    vmap_method: str = static("sequential")
+    oracle: Any
+    jacobian: str = "auto"
+    fd_rel_step: float = 1e-6
+    vmap_method: str = "sequential"
     frame_reference: Any = None
 
     def __post_init__(self):
@@ -76,79 +177,262 @@ class Callback:
             raise ValueError(f"jacobian={self.jacobian!r} is not one of {JACOBIANS}")
         if self.vmap_method not in VMAP_METHODS:
             raise ValueError(f"vmap_method={self.vmap_method!r} is not one of {VMAP_METHODS}")
+        if self.vmap_method != "sequential" and not getattr(self.oracle, "batched", False):
+            raise ValueError(
+                f"vmap_method={self.vmap_method!r} hands the oracle array-valued requests; "
+                f"{self.oracle!r} does not declare batched = True: use 'sequential'"
+            )
 
     def __call__(self, fc: FlightCondition, ctx: AeroContext) -> AeroResult:
         fc_vec = jnp.stack([jnp.asarray(v, dtype=float) for v in fc])
-        pose = {} if ctx.pose is None else dict(ctx.pose._asdict())
-        out = _oracle_call(self.oracle, self.jacobian, self.fd_rel_step, self.vmap_method)(
-            fc_vec, jnp.asarray(ctx.t, float), jnp.asarray(ctx.step, jnp.int32),
-            jnp.asarray(ctx.dt, float), pose
-        )
+        pose = {} if ctx.pose is None else {k: jnp.asarray(v, float)
+                                             for k, v in ctx.pose._asdict().items()}
+        call = _build_call(self.oracle, self.jacobian, self.fd_rel_step, self.vmap_method,
+                           {k: np.shape(v) for k, v in pose.items()})
+        out = call(fc_vec, jnp.asarray(ctx.t, float), jnp.asarray(ctx.step, jnp.int32),
+                   jnp.asarray(ctx.dt, float), pose)
         return AeroResult(C=out[:6], status=out[6].astype(jnp.int32))
 
 
+def _flatten(cb):
+    return (cb.frame_reference,), (_Identity(cb.oracle), cb.jacobian, cb.fd_rel_step,
+                                    cb.vmap_method)
+
+
+def _unflatten(aux, children):
+    ident, jac, fd, vm = aux
+    obj = object.__new__(Callback)
+    for k, v in (("oracle", ident.obj), ("jacobian", jac), ("fd_rel_step", fd),
+                 ("vmap_method", vm), ("frame_reference", children[0])):
+        object.__setattr__(obj, k, v)
+    return obj
+
+
+jax.tree_util.register_pytree_node(Callback, _flatten, _unflatten)
+
+
+# ---------------------------------------------------------------------------------------------
+# host side
+
+
 def _request(fc_vec, t, step, dt, pose) -> OracleRequest:
-    # callback arguments arrive as jax Arrays: one np.asarray each, then plain Python scalars
     fc = FlightCondition(*np.asarray(fc_vec, dtype=float).tolist())
     pose = {k: np.asarray(v) for k, v in pose.items()} or None
     return OracleRequest(t=np.asarray(t).item(), step=int(np.asarray(step).item()),
                          dt=np.asarray(dt).item(), fc=fc, pose=pose)
 
 
-def _reply_vector(reply) -> np.ndarray:
+def _reply_vector(reply, n=None) -> np.ndarray:
+    """``[C (6), status]``, or (n, 7) for a batched reply whose ``C`` is (6, n)."""
     if not isinstance(reply, OracleReply):
         reply = OracleReply(*reply) if isinstance(reply, tuple) else OracleReply(C=reply)
-    C = np.asarray(reply.C, dtype=float).reshape(-1)
-    if C.shape != (6,):
-        raise ValueError(f"oracle returned coefficients of shape {C.shape}; expected (6,)")
-    return np.concatenate([C, [float(reply.status)]])
+    C = np.asarray(reply.C, dtype=float)
+    status = np.asarray(reply.status, dtype=float)
+    if n is None:
+        C = C.reshape(-1)
+        if C.shape != (6,):
+            raise ValueError(f"oracle returned coefficients of shape {C.shape}; expected (6,)")
+        if status.shape != ():
+            raise ValueError(f"oracle returned a status of shape {status.shape}; expected ()")
+        out = np.concatenate([C, [float(status)]])
+    else:
+        if C.shape != (6, n):
+            raise ValueError(f"batched oracle returned coefficients of shape {C.shape}; "
+                             f"expected (6, {n}) (one row per coefficient)")
+        out = np.concatenate([C.T, np.broadcast_to(status, (n,))[:, None]], axis=1)
+    if not np.all(np.isfinite(out[..., :6])[out[..., 6] != STATUS_FAILED]):
+        raise ValueError("oracle returned non-finite coefficients with a status other than "
+                         "failed")
+    return out
 
 
-@functools.lru_cache(maxsize=None)
-def _oracle_call(oracle, jacobian: str, fd_rel_step: float, vmap_method: str):
-    """Build (once per oracle and settings) the custom-JVP callback function."""
+def _failed(shape=()) -> np.ndarray:
+    out = np.full(shape + (7,), np.nan)
+    out[..., 6] = STATUS_FAILED
+    return out
+
+
+def _batch_shape(fc_vec, t, step, dt, pose, pose_shapes):
+    shapes = [np.shape(fc_vec)[:-1], np.shape(t), np.shape(step), np.shape(dt)]
+    shapes += [np.shape(v)[: np.ndim(v) - len(pose_shapes[k])] for k, v in pose.items()]
+    return np.broadcast_shapes(*shapes)
+
+
+def _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape):
+    """The batched arguments broadcast to ``bshape`` and flattened to (B, ...)."""
+    n = math.prod(bshape)
+    fc = np.broadcast_to(np.asarray(fc_vec, float), bshape + (_N_FC,)).reshape(n, _N_FC)
+    t, step, dt = (np.broadcast_to(np.asarray(a), bshape).reshape(n) for a in (t, step, dt))
+    pose = {k: np.broadcast_to(np.asarray(v), bshape + pose_shapes[k]).reshape((n,) + pose_shapes[k])
+            for k, v in pose.items()}
+    return n, fc, t, step, dt, pose
+
+
+def _build_call(oracle, jacobian: str, fd_rel_step: float, vmap_method: str, pose_shapes: dict):
+    """The custom-JVP callback function for one oracle and settings (built per trace: nothing
+    global keeps the oracle alive beyond JAX's own compilation cache)."""
+    batched_mode = vmap_method != "sequential"
+    has_jac = callable(getattr(oracle, "jacobian", None))
+    oracle_wrt = tuple(getattr(oracle, "jacobian_wrt", ("fc",))) if has_jac else ()
+    stateless = bool(getattr(oracle, "stateless", False))
+
+    def evaluate_one(fc_vec, t, step, dt, pose):
+        try:
+            return _reply_vector(oracle.evaluate(_request(fc_vec, t, step, dt, pose)))
+        except Exception as e:  # noqa: BLE001 - any oracle failure is a failed step
+            _record(oracle, np.asarray(step).item(), np.asarray(t).item(), e)
+            return _failed()
 
     def host_evaluate(fc_vec, t, step, dt, pose):
-        return _reply_vector(oracle.evaluate(_request(fc_vec, t, step, dt, pose)))
+        if not batched_mode or np.ndim(fc_vec) == 1 and all(
+                np.ndim(v) == len(pose_shapes[k]) for k, v in pose.items()) and np.ndim(t) == 0:
+            return evaluate_one(fc_vec, t, step, dt, pose)
+        bshape = _batch_shape(fc_vec, t, step, dt, pose, pose_shapes)
+        n, fc, tb, sb, db, pb = _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape)
+        req = OracleRequest(t=tb, step=sb.astype(int), dt=db,
+                            fc=FlightCondition(*[fc[:, j] for j in range(_N_FC)]),
+                            pose=pb or None)
+        try:
+            return _reply_vector(oracle.evaluate(req), n).reshape(bshape + (7,))
+        except Exception as e:  # noqa: BLE001
+            _record(oracle, int(sb.min()) if n else -1, float(tb.min()) if n else math.nan, e)
+            return _failed(bshape)
 
-    def host_jacobian(fc_vec, t, step, dt, pose):
+    def jac_one(fc_vec, t, step, dt, pose, groups, sources):
         req = _request(fc_vec, t, step, dt, pose)
-        use_oracle = jacobian == "oracle" or (
-            jacobian == "auto" and callable(getattr(oracle, "jacobian", None))
-        )
-        if use_oracle:
-            J = np.asarray(oracle.jacobian(req), dtype=float)
-            if J.shape != (6, _N_FC):
-                raise ValueError(f"oracle jacobian has shape {J.shape}; expected (6, {_N_FC})")
-            return J
-        if jacobian == "none" or not getattr(oracle, "stateless", False):
-            raise ValueError(
-                f"cannot differentiate through {oracle!r}: it supplies no jacobian() and is not "
-                "marked stateless (finite differences would advance a stateful solver)"
-            )
+        out = {}
+        if "oracle" in sources.values():
+            J = oracle.jacobian(req)
+            J = J if isinstance(J, dict) else {"fc": J}
+            for g, src in sources.items():
+                if src == "oracle":
+                    if g.startswith("pose."):
+                        out[g] = np.asarray(J["pose"][g[5:]], float)
+                    else:
+                        out[g] = np.asarray(J[g], float)
+        fd = [g for g, src in sources.items() if src == "fd"]
+        if fd:
+            x0, sizes = [], []
+            for g in fd:
+                v = _group_value(g, fc_vec, t, dt, pose)
+                x0.append(v.reshape(-1))
+                sizes.append(v.size)
+            x0 = np.concatenate(x0)
 
-        def f(x):
-            r = _request(x, t, step, dt, pose)
-            return _reply_vector(oracle.evaluate(r._replace(fc=FlightCondition(*map(float, x)))))[:6]
+            def f(x):
+                parts = np.split(x, np.cumsum(sizes)[:-1])
+                vals = {g: p for g, p in zip(fd, parts)}
+                fcx = vals.get("fc", np.asarray(fc_vec, float))
+                tx = vals["t"][0] if "t" in vals else t
+                dtx = vals["dt"][0] if "dt" in vals else dt
+                px = {k: (vals[f"pose.{k}"].reshape(pose_shapes[k]) if f"pose.{k}" in vals else v)
+                      for k, v in pose.items()}
+                return _reply_vector(oracle.evaluate(_request(fcx, tx, step, dtx, px)))[:6]
 
-        return central_difference_jacobian(f, np.asarray(fc_vec, float), fd_rel_step)
-
-    out_shape = jax.ShapeDtypeStruct((7,), jnp.float64)
-    jac_shape = jax.ShapeDtypeStruct((6, _N_FC), jnp.float64)
+            Jfd = central_difference_jacobian(f, x0, fd_rel_step)
+            for g, cols in zip(fd, np.split(Jfd, np.cumsum(sizes)[:-1], axis=1)):
+                out[g] = cols
+        res = []
+        for g in groups:
+            shape = (6,) + _group_shape(g, pose_shapes)
+            Jg = np.asarray(out[g], float).reshape(shape)
+            res.append(Jg)
+        return res
 
     @jax.custom_jvp
     def call(fc_vec, t, step, dt, pose):
+        out_shape = jax.ShapeDtypeStruct(jnp.shape(fc_vec)[:-1] + (7,), jnp.float64)
         return jax.pure_callback(host_evaluate, out_shape, fc_vec, t, step, dt, pose,
                                  vmap_method=vmap_method)
 
-    @call.defjvp
     def call_jvp(primals, tangents):
         fc_vec, t, step, dt, pose = primals
+        dfc, dt_t, _, ddt, dpose = tangents
         out = call(fc_vec, t, step, dt, pose)
-        J = jax.pure_callback(host_jacobian, jac_shape, fc_vec, t, step, dt, pose,
-                              vmap_method=vmap_method)
-        dC = J @ tangents[0]
-        # the status carries no derivative; t and the pose enter only through fc
+        live = {"fc": dfc, "t": dt_t, "dt": ddt}
+        live.update({f"pose.{k}": v for k, v in dpose.items()})
+        live = {g: v for g, v in live.items() if not isinstance(v, SymbolicZero)}
+        if not live:
+            return out, jnp.zeros_like(out)
+        sources = {g: _source(g) for g in live}
+        groups = tuple(live)
+        J = _jacobian_callback(groups, sources)(fc_vec, t, step, dt, pose)
+        dC = sum(jnp.tensordot(Jg, live[g], axes=jnp.ndim(live[g])) for Jg, g in zip(J, groups))
         return out, jnp.concatenate([dC, jnp.zeros(1, dtype=dC.dtype)])
 
+    call.defjvp(call_jvp, symbolic_zeros=True)
+
+    def _source(g):
+        name = "pose" if g.startswith("pose.") else g
+        if jacobian in ("auto", "oracle") and name in oracle_wrt:
+            return "oracle"
+        if jacobian == "oracle":
+            raise ValueError(f"jacobian='oracle' but {oracle!r} declares no derivative with "
+                             f"respect to {g!r} (jacobian_wrt = {oracle_wrt})")
+        if jacobian in ("auto", "fd") and stateless:
+            return "fd"
+        if g == "fc":
+            raise ValueError(
+                f"cannot differentiate through {oracle!r}: it supplies no jacobian() and is not "
+                "marked stateless (finite differences would advance a stateful solver)"
+                if not has_jac else
+                f"cannot differentiate through {oracle!r} with jacobian={jacobian!r}")
+        raise ValueError(
+            f"a derivative with respect to the oracle input {g!r} is needed, but {oracle!r} "
+            f"declares none (jacobian_wrt = {oracle_wrt}) and is not stateless, so finite "
+            f"differences are not allowed; add {name!r} to its jacobian_wrt or do not "
+            f"differentiate with respect to what {name!r} depends on")
+
+    def _jacobian_callback(groups, sources):
+        shapes = [jax.ShapeDtypeStruct((6,) + _group_shape(g, pose_shapes), jnp.float64)
+                  for g in groups]
+
+        def host(fc_vec, t, step, dt, pose):
+            bshape = _batch_shape(fc_vec, t, step, dt, pose, pose_shapes)
+            if bshape == ():
+                return jac_one(fc_vec, t, step, dt, pose, groups, sources)
+            n, fc, tb, sb, db, pb = _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape)
+            rows = [jac_one(fc[i], tb[i], sb[i], db[i], {k: v[i] for k, v in pb.items()},
+                            groups, sources) for i in range(n)]
+            return [np.stack([r[j] for r in rows]).reshape(bshape + s.shape)
+                    for j, s in enumerate(shapes)]
+
+        @jax.custom_jvp
+        def jac(fc_vec, t, step, dt, pose):
+            bs = jnp.shape(fc_vec)[:-1]
+            return jax.pure_callback(
+                host, [jax.ShapeDtypeStruct(bs + s.shape, s.dtype) for s in shapes],
+                fc_vec, t, step, dt, pose, vmap_method=vmap_method)
+
+        def jac_jvp(primals, tangents):
+            if any(not isinstance(v, SymbolicZero) for v in jax.tree.leaves(
+                    tangents, is_leaf=lambda v: isinstance(v, SymbolicZero))):
+                raise ValueError(
+                    f"second derivatives through the callback bridge are not supported "
+                    f"({oracle!r}): the oracle's Jacobian is fetched from the host and has no "
+                    "derivative itself; differentiate once (jax.grad, jax.jvp, jax.jacfwd)")
+            J = jac(*primals)
+            return J, [jnp.zeros_like(j) for j in J]
+
+        jac.defjvp(jac_jvp, symbolic_zeros=True)
+        return jac
+
     return call
+
+
+def _group_shape(g, pose_shapes):
+    if g == "fc":
+        return (_N_FC,)
+    if g in ("t", "dt"):
+        return ()
+    return tuple(pose_shapes[g[5:]])
+
+
+def _group_value(g, fc_vec, t, dt, pose):
+    if g == "fc":
+        return np.asarray(fc_vec, float)
+    if g == "t":
+        return np.asarray(t, float).reshape(1)
+    if g == "dt":
+        return np.asarray(dt, float).reshape(1)
+    return np.asarray(pose[g[5:]], float)

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from sixdof_jax.aero import tree as _tree
 from sixdof_jax.aero.base import AeroContext, AeroResult, loads_B
 from sixdof_jax.env.airdata import AirData, air_data
 from sixdof_jax.env.planet import gravity_I
@@ -37,7 +38,7 @@ def aero_coefficients(model, x: State, t, step, dt) -> tuple[AeroResult, AirData
     """Ask the model's aero for its coefficients at state ``x`` (one oracle call)."""
     ad = air_data(model, x, t, model.rates)
     pose = None
-    ref = getattr(model.aero, "frame_reference", None)
+    ref = _tree.frame_reference(model.aero)  # anywhere in the tree (a Callback inside Sum)
     if ref is not None:  # a CFD oracle: send the grid pose too (frame chain, eqs. 11-24)
         from sixdof_jax.cfd.frames import cfd_pose
 

@@ -28,6 +28,7 @@ import numpy as np
 from sixdof_jax._checks import is_concrete
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
+from sixdof_jax.aero.tree import stateful_oracles
 from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
 from sixdof_jax.core.eom import aero_coefficients, state_derivative
 from sixdof_jax.env.planet import R_EI, ecef_to_geodetic_sc
@@ -88,7 +89,7 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0) -> tuple
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
-    if scheme == "standard" and getattr(getattr(model.aero, "oracle", None), "stateless", True) is False:
+    if scheme == "standard" and stateful_oracles(model.aero):  # anywhere in the aero tree
         # a step-keyed stateful oracle (CFD) answers once per step: four stage requests
         # would silently get the same answer, i.e. a frozen step under another name
         raise ValueError("scheme='standard' needs an oracle that can be asked at every RK4 "

@@ -271,10 +271,17 @@ class WrongShapeOracle(CountingOracle):
         return OracleReply(C=np.zeros(5))
 
 
-def test_bad_reply_shape_raises_clear_error(anf_case):
+def test_bad_reply_shape_is_a_failed_step_with_a_clear_error(anf_case):
+    # a malformed reply is the oracle's failure: the run ends with oracle_failed at step 0 and
+    # the reason is recorded for the user (sixdof_jax.aero.callback.oracle_errors)
+    from sixdof_jax.aero.callback import oracle_errors
+
     model = _with_aero(anf_case, Callback(WrongShapeOracle()))
-    with pytest.raises(Exception, match=r"shape \(5,\); expected \(6,\)"):
-        jax.block_until_ready(_run(model, anf_case.x0, anf_case, n_steps=3))
+    tr = jax.block_until_ready(_run(model, anf_case.x0, anf_case, n_steps=3))
+    assert tr.event == "oracle_failed" and int(tr.n_steps) == 0
+    errs = oracle_errors(model)
+    assert errs and errs[0].step == 0 and errs[0].type == "ValueError"
+    assert "shape (5,); expected (6,)" in str(errs[0])
 
 
 class StatefulOracle(CountingOracle):
