@@ -29,6 +29,7 @@ __all__ = ["main", "COMMANDS"]
 COMMANDS = {
     "run": "sixdof_jax.cli.run",
     "cases": "sixdof_jax.cli.cases",
+    "serve": "sixdof_jax.cli.serve",
 }
 
 

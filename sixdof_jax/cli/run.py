@@ -17,6 +17,18 @@ def add_parser(sub) -> None:
                    help="output directory (created if missing)")
     r.add_argument("--progress", action="store_true", help="show a progress bar")
     r.add_argument("--plot", action="store_true", help="also write trajectory.png")
+    c = r.add_argument_group("coupled run against an oracle server (docs/wire.md)")
+    c.add_argument("--oracle", metavar="tcp://HOST:PORT",
+                   help="run the case's aero on this oracle server instead")
+    c.add_argument("--token-file", type=Path, metavar="F", help="file holding the server's token")
+    c.add_argument("--oracle-timeout", type=float, default=60.0, metavar="S",
+                   help="seconds to wait for each step's answer (default 60)")
+    c.add_argument("--chunk-steps", type=int, default=50, metavar="N",
+                   help="steps between log flushes (default 50)")
+    c.add_argument("--checkpoint-every", type=int, metavar="N",
+                   help="checkpoint the oracle every N steps (default: every chunk)")
+    c.add_argument("--resume", type=Path, metavar="DIR",
+                   help="resume the coupled run logged in DIR (default log: OUT/coupled)")
 
 
 def main(args) -> int:
@@ -38,7 +50,16 @@ def main(args) -> int:
         _err(f"cannot create output directory {str(args.out)!r}: {e}")
         return 1
     wall0 = time.perf_counter()
-    traj = run_case(case, progress=args.progress)
+    errors = []
+    if args.oracle or args.resume:
+        from sixdof_jax.cli._coupled import run_remote
+
+        res = run_remote(case, args)
+        if isinstance(res, int):
+            return res
+        traj, errors = res.trajectory, res.errors
+    else:
+        traj = run_case(case, progress=args.progress)
     jax.block_until_ready(traj)
     wall = time.perf_counter() - wall0
     table = outputs.trajectory_table(traj, case.model)
@@ -67,6 +88,8 @@ def main(args) -> int:
     if summ["n_out_of_range"]:
         print(f"  warning: {summ['n_out_of_range']} steps evaluated the aero outside its range")
     print("  wrote " + ", ".join(str(p) for p in written))
+    for e in errors:
+        _err(str(e))
     if not is_ok(summ["event"]):
         _err(f"the run ended early: {summ['event']} at t = {summ['t_event_s']:.6g} s "
              f"({message(summ['event'])})")

@@ -1,0 +1,44 @@
+"""``sixdof run CASE --oracle tcp://HOST:PORT [--resume DIR]``: the coupled-run part of ``run``."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from sixdof_jax.cli._common import err as _err
+
+
+def run_remote(case, args):
+    """Run ``case`` with its aero on the server ``args.oracle`` through the coupled driver
+    (log and checkpoints in ``args.resume`` or ``OUT/coupled``); returns the
+    :class:`~sixdof_jax.cfd.coupled.CoupledResult`, or an exit status on failure."""
+    from oracles.wire.client import ServerGone, WireError
+    from sixdof_jax.aero.callback import Callback
+    from sixdof_jax.aero.remote import RemoteOracle
+    from sixdof_jax.cfd.coupled import run_coupled
+
+    if not args.oracle:
+        _err("--resume needs --oracle tcp://HOST:PORT (the restarted server)")
+        return 2
+    try:
+        oracle = RemoteOracle(args.oracle, token_file=args.token_file,
+                              timeout=args.oracle_timeout)
+    except (ServerGone, WireError, ValueError, OSError) as e:
+        _err(str(e))
+        return 1
+    model = dataclasses.replace(case.model, aero=Callback(oracle))
+    run_dir = args.resume or (args.out / "coupled")
+    try:
+        res = run_coupled(model, case.x0, run_dir, dt=case.dt, n_steps=case.n_steps,
+                          chunk_steps=args.chunk_steps, checkpoint_every=args.checkpoint_every,
+                          t0=case.t0, scheme=case.scheme, t_final=case.t_final,
+                          stop_alt_m=case.stop_alt_m, resume=args.resume is not None)
+    except (ValueError, ServerGone, WireError) as e:
+        _err(str(e))
+        return 1
+    finally:
+        oracle.close()
+    if res.resumed_from is not None:
+        print(f"  resumed from the checkpoint at step {res.resumed_from}; replayed "
+              f"{res.n_replayed} logged steps, max state difference {res.replay_max_diff}")
+    print(f"  coupled log: {run_dir}")
+    return res

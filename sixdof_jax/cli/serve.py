@@ -1,0 +1,22 @@
+"""``sixdof serve --oracle anf|siad|lagging``: serve an oracle over the wire protocol.
+
+The same server as ``python -m oracles.wire.server`` (which needs no JAX): loopback by
+default, a token required for any other address (docs/wire.md).
+"""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    from oracles.wire.server import add_arguments
+
+    s = sub.add_parser("serve", help="serve an aerodynamic oracle over a socket",
+                       description="Serve an oracle backend over the wire protocol "
+                                   "(docs/wire.md); prints 'sixdof-wire: listening on HOST:PORT'.")
+    add_arguments(s)
+
+
+def main(args) -> int:
+    from oracles.wire.server import run
+
+    return run(args)
