@@ -130,7 +130,10 @@ class OracleServer:
         self._log = log or (lambda *a: print(*a, file=sys.stderr, flush=True))
         self._lock = threading.Lock()
         self._n_conn = self._n_sessions = 0
-        self.stats = {"connections": 0, "errors": 0, "steps": 0, "closed_fatal": 0}
+        #: counters: connections, error replies, backend evaluations ("steps"), step requests
+        #: (cached answers included), connections closed for a fatal fault
+        self.stats = {"connections": 0, "errors": 0, "steps": 0, "step_requests": 0,
+                      "closed_fatal": 0}
         self._stop = threading.Event()
         fam = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(fam, socket.SOCK_STREAM)
@@ -389,6 +392,8 @@ class OracleServer:
 
     def _step(self, msg, s: _Session):
         req = self._request(msg)
+        with self._lock:
+            self.stats["step_requests"] += 1
         want_J = P.check(msg, "jacobian", bool, optional=True) or False
         k = req.step
         if s.stateless:

@@ -31,6 +31,10 @@ class RemoteOracle:
         timeout: seconds to wait for each step's answer.
         config: the ``init`` configuration sent to the backend.
         first_step: the step index the session starts at.
+        prefetch_jacobian: ask a stateful backend for its Jacobian with every step (so that it
+            is computed while the backend is at that step and cached by the server). Needed to
+            differentiate through ``jax.checkpoint``: the rematerialized backward pass asks for
+            step k's Jacobian after the backend has moved on.
 
     Attributes:
         stateless: as the server reports for its backend.
@@ -44,12 +48,14 @@ class RemoteOracle:
     """
 
     def __init__(self, address, *, token=None, token_file=None, timeout=60.0,
-                 connect_timeout=10.0, config=None, first_step=0, keep_diagnostics=1 << 16):
+                 connect_timeout=10.0, config=None, first_step=0, keep_diagnostics=1 << 16,
+                 prefetch_jacobian=False):
         if token is None and token_file is not None:
             with open(token_file) as fh:
                 token = fh.read().strip()
         self._token, self._timeout, self._connect_timeout = token, timeout, connect_timeout
         self.jacobian_wrt = ("fc",)
+        self.prefetch_jacobian = bool(prefetch_jacobian)
         self.step_offset = 0
         self.diagnostics: OrderedDict[int, dict] = OrderedDict()
         self._keep = keep_diagnostics
@@ -96,7 +102,7 @@ class RemoteOracle:
             ServerGone: the server died, hung past the timeout or sent garbage; WireError: it
             refused the step; ValueError: it answered non-finite coefficients.
         """
-        reply = self._step(request)
+        reply = self._step(request, jacobian=self.prefetch_jacobian and self._has_jacobian)
         k = int(request.step) + self.step_offset
         C = np.asarray(reply["C"], dtype=float)
         status = reply.get("status", 0)

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax.aero.base import STATUS_FAILED
 from sixdof_jax.aero.callback import clear_oracle_errors, oracle_errors
 from sixdof_jax.aero.tree import callbacks
 from sixdof_jax.core.events import COMPLETED, EVENTS, FINAL_TIME, GROUND_IMPACT
@@ -107,8 +108,12 @@ def _read_jsonl(path: Path, *, repair=False) -> list[dict]:
 
 
 def read_log(run_dir) -> list[dict]:
-    """The accepted steps of a coupled run's log, in order (``RUN/steps.jsonl``)."""
-    return _read_jsonl(Path(run_dir) / STEPS_FILE)
+    """The accepted steps of a coupled run's log, in step order (``RUN/steps.jsonl``; of two
+    lines for one step, written before and after a resume, the later one)."""
+    rows = {}
+    for r in _read_jsonl(Path(run_dir) / STEPS_FILE):
+        rows[r["step"]] = r
+    return [rows[k] for k in sorted(rows)]
 
 
 def _state(row) -> State:
@@ -178,7 +183,8 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         if diff:
             raise ValueError(f"cannot resume {str(run_dir)!r} with other settings: "
                              + ", ".join(f"{k} was {a!r}, now {b!r}" for k, (a, b) in diff.items()))
-        logged = _read_jsonl(steps_path, repair=True)
+        _read_jsonl(steps_path, repair=True)  # cut a torn last line
+        logged = read_log(run_dir)
         if not logged:
             raise ValueError(f"cannot resume from {str(run_dir)!r}: {STEPS_FILE} holds no step")
         cks = [c for c in _read_jsonl(ck_path, repair=True) if c["step"] <= logged[-1]["step"]]
@@ -219,7 +225,10 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
                         for f in _LEAVES)
                 replay_diff = d if replay_diff is None else max(replay_diff, d)
                 n_replayed += 1
-                continue
+                if ref["aero_status"] != STATUS_FAILED:
+                    continue
+                # the state where the oracle failed: its coefficients now exist; a later line
+                # for the same step supersedes the earlier one (read_log keeps the last)
             # the chunk's last state: its coefficients are the final call's (``C[-1]``)
             j = n if i == n_acc else i
             lines.append(_row(step, tr.t[i], xi, tr.C[j], tr.aero_status[j],

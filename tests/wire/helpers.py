@@ -18,7 +18,7 @@ def request(k, dt=1e-3, fc=FC):
 
 
 def serve(name="lagging", *, token=None, checkpoint_dir=None, frame_timeout=10.0,
-          idle_timeout=60.0, **options):
+          idle_timeout=900.0, **options):
     """An in-process server (a thread) and the list of backends it made."""
     made = []
 
