@@ -26,7 +26,6 @@ import shutil
 import socket
 import sys
 import threading
-import time
 import uuid
 from collections import OrderedDict
 from pathlib import Path

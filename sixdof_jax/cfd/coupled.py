@@ -21,16 +21,16 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax.aero.base import STATUS_FAILED
-from sixdof_jax.aero.callback import clear_oracle_errors, oracle_errors
+from sixdof_jax.aero.callback import OracleError, clear_oracle_errors, oracle_errors
 from sixdof_jax.aero.tree import callbacks
-from sixdof_jax.core.events import COMPLETED, EVENTS, FINAL_TIME, GROUND_IMPACT
+from sixdof_jax.core.events import COMPLETED, EVENTS, FINAL_TIME, GROUND_IMPACT, ORACLE_FAILED
 from sixdof_jax.core.integrate import Trajectory, propagate
 from sixdof_jax.core.state import State
 
@@ -52,13 +52,15 @@ class CoupledResult(NamedTuple):
     resumed_from: int | None  #: the checkpoint step a resume started from
     replay_max_diff: float | None  #: max |replayed - logged| over the replayed state leaves
     n_replayed: int  #: steps replayed against the log on resume
+    server_report: str | None = None  #: the coordinator's word on a dead server (last log lines)
 
     @property
     def message(self) -> str:
         """The ending in words, with the oracle's error when it failed."""
         base = f"{self.event} at t = {float(self.trajectory.t_event):.6g} s after " \
                f"{int(self.trajectory.n_steps)} steps"
-        return base + "".join(f"; {e}" for e in self.errors[:1])
+        return base + "".join(f"; {e}" for e in self.errors[:1]) + (
+            f"\n{self.server_report}" if self.server_report else "")
 
 
 def _oracle_of(model):
@@ -135,7 +137,7 @@ def _trajectory(rows, status, t_event) -> Trajectory:
 def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_steps: int = 50,
                 checkpoint_every: int | None = None, t0: float = 0.0, scheme: str = "frozen",
                 t_final=None, stop_alt_m=None, resume: bool = False,
-                on_chunk=None) -> CoupledResult:
+                on_chunk=None, server=None) -> CoupledResult:
     """Propagate against a (stateful) oracle with a durable log and checkpoints.
 
     Arguments:
@@ -150,6 +152,9 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
             ``chunk_steps``; default ``chunk_steps``; 0: never).
         resume: continue the run in ``run_dir`` from its oracle's last checkpoint.
         on_chunk: called with the global step count after each chunk (progress, tests).
+        server: the :class:`oracles.coordinator.ServerProcess` serving the oracle, if any: when
+            the oracle fails and the process is dead, its report (exit status, last log lines)
+            goes into the result.
 
     Returns:
         A :class:`CoupledResult`.
@@ -206,6 +211,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
     n_logged = logged[-1]["step"] if logged else -1
     replay_diff, n_replayed = None, 0
     status, t_event = COMPLETED, t
+    ck_error = None
     while k < n_steps:
         n = min(chunk_steps, n_steps - k)
         oracle.step_offset = k
@@ -242,9 +248,28 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
             break
         if can_checkpoint and k % checkpoint_every == 0 and k > n_logged:
             tag = f"step{k:09d}"
-            oracle.checkpoint(tag)
+            try:
+                oracle.checkpoint(tag)
+            except Exception as e:  # noqa: BLE001 - the server died between two chunks
+                ck_error = OracleError(k, t, type(e).__name__, f"checkpoint failed: {e}")
+                status = ORACLE_FAILED
+                break
             _append(ck_path, [json.dumps({"step": k, "tag": tag, "t": t})])
     errors = oracle_errors(model) if EVENTS[status] == "oracle_failed" else []
+    if ck_error is not None:
+        errors.append(ck_error)
+    report = None
+    if errors and server is not None:
+        import time
+
+        for _ in range(20):  # the process may take a moment to be reaped after its socket closed
+            if not server.alive():
+                break
+            time.sleep(0.05)
+        try:
+            server.check()
+        except Exception as e:  # noqa: BLE001 - ServerDied: reported, not raised
+            report = str(e)
     rows = read_log(run_dir)
     if status == COMPLETED and t_final is not None and rows and rows[-1]["t"] >= t_final:
         status = FINAL_TIME
@@ -252,4 +277,4 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         t_event = rows[-1]["t"]
     return CoupledResult(trajectory=_trajectory(rows, status, t_event), event=EVENTS[status],
                          errors=errors, resumed_from=resumed_from, replay_max_diff=replay_diff,
-                         n_replayed=n_replayed)
+                         n_replayed=n_replayed, server_report=report)

@@ -19,7 +19,7 @@ import pytest
 
 from oracles.lagging import LaggingOracle
 from oracles.wire import protocol as P
-from oracles.wire.client import WireClient, WireError, ServerGone
+from oracles.wire.client import WireClient, WireError
 from oracles.wire.server import OracleServer
 from tests.wire.helpers import FC, connect, raw_frame, read_reply, request, serve
 

@@ -146,10 +146,10 @@ def test_killed_server_then_resume_reproduces_the_uninterrupted_run(case, lag_re
         pids.append(srv.pid)
         lag_remote.connect(srv.address)
         crashed = run_coupled(model, case.x0, tmp_path / "run", dt=case.dt, n_steps=N,
-                              chunk_steps=CHUNK)
-        time.sleep(0.2)
+                              chunk_steps=CHUNK, server=srv)
         with pytest.raises(ServerDied, match=r"is dead \(exit status 70\); its last log lines"):
             srv.check()
+    assert "is dead (exit status 70)" in crashed.message
     assert time.monotonic() - t0 < 60
     assert crashed.event == "oracle_failed"
     assert "step 25" in crashed.message and "lost" in crashed.message, crashed.message
