@@ -125,6 +125,11 @@ class RemoteOracle:
             return None
         return lambda request: self._step(request, jacobian=True)["J"]
 
+    @property
+    def can_checkpoint(self) -> bool:
+        """Whether the server can checkpoint this backend (its handshake says so)."""
+        return bool(self.client.hello.get("checkpoint", False))
+
     def checkpoint(self, tag: str) -> dict:
         """Ask the server to checkpoint the backend (after the last answered step) as ``tag``."""
         return self.client.checkpoint(tag)

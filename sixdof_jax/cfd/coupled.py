@@ -171,7 +171,8 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         raise ValueError(f"checkpoint_every={checkpoint_every} is not a multiple of "
                          f"chunk_steps={chunk_steps}")
     oracle = _oracle_of(model)
-    can_checkpoint = checkpoint_every > 0 and callable(getattr(oracle, "checkpoint", None))
+    can_checkpoint = checkpoint_every > 0 and bool(getattr(
+        oracle, "can_checkpoint", callable(getattr(oracle, "checkpoint", None))))
     settings = dict(dt=float(dt), n_steps=int(n_steps), chunk_steps=int(chunk_steps),
                     checkpoint_every=checkpoint_every, t0=float(t0), scheme=scheme,
                     t_final=t_final, stop_alt_m=stop_alt_m)

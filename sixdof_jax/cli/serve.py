@@ -8,7 +8,7 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
-    from oracles.wire.server import add_arguments
+    from oracles.wire.serve_cli import add_arguments
 
     s = sub.add_parser("serve", help="serve an aerodynamic oracle over a socket",
                        description="Serve an oracle backend over the wire protocol "
@@ -17,6 +17,6 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    from oracles.wire.server import run
+    from oracles.wire.serve_cli import run
 
     return run(args)

@@ -1,0 +1,87 @@
+"""The server's command line, shared by ``python -m oracles.wire.server`` and ``sixdof serve``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .server import OracleServer
+
+__all__ = ["add_arguments", "run", "main"]
+
+
+# ---------------------------------------------------------------------------------------------
+# command line
+
+
+def _value(text: str):
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The server's options (shared with ``sixdof serve``)."""
+    from .backends import BACKENDS
+
+    p.add_argument("--oracle", required=True, choices=BACKENDS, help="the backend to serve")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=0, help="port (default 0: any free port)")
+    p.add_argument("--token-file", type=Path, help="file holding the shared token")
+    p.add_argument("--checkpoint-dir", type=Path, help="directory for checkpoints")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a backend option (VALUE parsed as JSON if it can be), repeatable")
+    p.add_argument("--max-sessions", type=int, default=64)
+    p.add_argument("--idle-timeout", type=float, default=300.0)
+
+
+def run(args) -> int:
+    """Serve until interrupted; prints ``sixdof-wire: listening on HOST:PORT`` when ready."""
+    from .backends import make_backend
+
+    options = {}
+    for item in args.set:
+        key, sep, val = item.partition("=")
+        if not sep or not key:
+            print(f"error: --set takes KEY=VALUE, got {item!r}", file=sys.stderr)
+            return 2
+        options[key] = _value(val)
+    token = None
+    if args.token_file is not None:
+        try:
+            token = args.token_file.read_text().strip()
+        except OSError as e:
+            print(f"error: cannot read --token-file: {e}", file=sys.stderr)
+            return 2
+        if not token:
+            print("error: the token file is empty", file=sys.stderr)
+            return 2
+    try:
+        make_backend(args.oracle, **options)
+        server = OracleServer(lambda: make_backend(args.oracle, **options), name=args.oracle,
+                              host=args.host, port=args.port, token=token,
+                              checkpoint_dir=args.checkpoint_dir, max_sessions=args.max_sessions,
+                              idle_timeout=args.idle_timeout)
+    except (ValueError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    host, port = server.address
+    print(f"sixdof-wire: listening on {host}:{port} backend={args.oracle}", flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def main(argv=None) -> int:
+    """``python -m oracles.wire.server``: parse the options and serve."""
+    p = argparse.ArgumentParser(prog="python -m oracles.wire.server",
+                                description="Serve an aerodynamic oracle over the wire protocol.")
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
