@@ -68,3 +68,10 @@ __all__ = [
     # case files
     "load_case", "run_case", "parse_case", "list_cases", "Case", "CaseError",
 ]
+
+# the oracle over a socket (docs/wire.md)
+from sixdof_jax.aero.callback import OracleError, oracle_errors  # noqa: E402
+from sixdof_jax.aero.remote import RemoteOracle  # noqa: E402
+from sixdof_jax.cfd.coupled import run_coupled  # noqa: E402
+
+__all__ += ["oracle_errors", "OracleError", "RemoteOracle", "run_coupled"]
