@@ -86,7 +86,9 @@ def _record(oracle, step, t, exc: BaseException) -> None:
                 pass
         errs = _ERRORS[key]
         if len(errs) < _MAX_ERRORS:
-            errs.append(OracleError(int(step), float(t), type(exc).__name__, str(exc)))
+            # the oracle's own step numbering (a chunked coupled run offsets the local index)
+            step = int(step) + int(getattr(oracle, "step_offset", 0) or 0)
+            errs.append(OracleError(step, float(t), type(exc).__name__, str(exc)))
 
 
 def _oracles_in(obj) -> list:

@@ -152,7 +152,8 @@ def test_killed_server_then_resume_reproduces_the_uninterrupted_run(case, lag_re
     assert "is dead (exit status 70)" in crashed.message
     assert time.monotonic() - t0 < 60
     assert crashed.event == "oracle_failed"
-    assert "step 25" in crashed.message and "lost" in crashed.message, crashed.message
+    assert crashed.message.count("step 25") >= 2 and "lost" in crashed.message, crashed.message
+    assert crashed.errors[0].step == 25  # the global step index, not the chunk's
     log = read_log(tmp_path / "run")
     assert [r["step"] for r in log] == list(range(26))  # every accepted step, and X(t_25)
     np.testing.assert_array_equal(np.asarray([r["r_I"] for r in log]),
