@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from pathlib import Path
 
 from sixdof_jax.estimate.fit import COVARIANCES, DEFAULT_SIGMA, LOSSES, FitSettings
 from sixdof_jax.estimate.parameters import INITIAL, INITIAL_UNITS, aero_parameters
