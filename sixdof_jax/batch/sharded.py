@@ -62,7 +62,7 @@ def _pad(tree, axes, n_pad):
     return _unflatten_like(tree, flat)
 
 
-def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None,
+def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chunk_size=None,
                     **propagate_kwargs) -> Trajectory:
     """Propagate a batch of trajectories.
 
@@ -74,6 +74,10 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None,
             whole batch, ``0``: batched along axis 0). At least one leaf must be batched.
         devices: the devices to split the batch over (default ``jax.devices()``); one device
             means plain ``vmap``.
+        chunk_size: ``None`` (default): the whole batch in one call. An int: run the batch in
+            chunks of this many trajectories (rounded up to a multiple of the number of
+            devices), one compiled program reused for every chunk, so that the working memory
+            is that of one chunk (the last chunk is padded). The results are the same.
         **propagate_kwargs: as for :func:`~sixdof_jax.core.integrate.propagate` (``dt``,
             ``n_steps``, ...). Array-valued ones are shared by the batch.
 
@@ -81,9 +85,12 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None,
         A :class:`~sixdof_jax.core.integrate.Trajectory` whose leaves have a leading batch axis.
 
     Raises:
-        ValueError: when no leaf is batched, batch sizes disagree, or an axis other than
-            ``None``/``0`` is given.
+        ValueError: when no leaf is batched, batch sizes disagree, an axis other than
+            ``None``/``0`` is given, or ``chunk_size`` is not a positive int.
     """
+    if chunk_size is not None and not (isinstance(chunk_size, (int, np.integer))
+                                       and chunk_size > 0):
+        raise ValueError(f"chunk_size must be None or a positive int, got {chunk_size!r}")
     m_axes, x_axes = _full_axes(model_axes, model), _full_axes(x0_axes, x0)
     for a in m_axes + x_axes:
         if a not in (None, 0):
@@ -99,12 +106,25 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None,
     static = {k: propagate_kwargs.pop(k) for k in _STATIC if k in propagate_kwargs}
     dynamic = propagate_kwargs  # dt, t0, t_final, stop_alt_m: traced, shared by the batch
     devices = tuple(jax.devices() if devices is None else devices)
-    n_pad = -B % len(devices)  # every device gets the same share
+    nd = len(devices)
+    chunk = B + (-B % nd) if chunk_size is None else min(chunk_size, B) + (-min(chunk_size, B) % nd)
+    n_pad = -B % chunk  # every device gets the same share of every chunk
     model, x0 = _pad(model, m_axes, n_pad), _pad(x0, x_axes, n_pad)
     fn = _compiled(jax.tree.structure(model), tuple(m_axes), jax.tree.structure(x0),
                    tuple(x_axes), tuple(sorted(static.items())), devices)
-    out = fn(model, x0, dynamic)
+    if chunk == B + n_pad:
+        out = fn(model, x0, dynamic)
+    else:
+        parts = [fn(_take(model, m_axes, i, chunk), _take(x0, x_axes, i, chunk), dynamic)
+                 for i in range(0, B + n_pad, chunk)]
+        out = jax.tree.map(lambda *v: jnp.concatenate(v), *parts)
     return jax.tree.map(lambda v: v[:B], out) if n_pad else out
+
+
+def _take(tree, axes, i, n):
+    """Members ``i .. i+n-1`` of the batched leaves."""
+    flat = [x[i:i + n] if a == 0 else x for x, a in zip(jax.tree.leaves(tree), axes)]
+    return _unflatten_like(tree, flat)
 
 
 _STATIC = ("n_steps", "save_every", "scheme", "progress")

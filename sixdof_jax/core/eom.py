@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from sixdof_jax.aero.base import AeroContext, AeroResult, loads_B
 from sixdof_jax.env.airdata import AirData, air_data
 from sixdof_jax.env.planet import gravity_I
-from sixdof_jax.core.rotations import euler321_rates, quat_derivative
+from sixdof_jax.core.rotations import euler321_rates, matTvec, matvec, quat_derivative
 from sixdof_jax.core.state import State
 
 __all__ = ["Loads", "aero_coefficients", "state_derivative"]
@@ -48,7 +48,7 @@ def aero_coefficients(model, x: State, t, step, dt) -> tuple[AeroResult, AirData
 def _solve3(A, b):
     """``A⁻¹ b`` for a 3×3 matrix by the adjugate (cheaper than a LAPACK call per stage)."""
     c0, c1, c2 = jnp.cross(A[1], A[2]), jnp.cross(A[2], A[0]), jnp.cross(A[0], A[1])
-    return jnp.stack([c0, c1, c2], axis=1) @ b / jnp.dot(A[0], c0)
+    return matvec(jnp.stack([c0, c1, c2], axis=1), b) / jnp.dot(A[0], c0)
 
 
 def state_derivative(model, x: State, t, C, ad: AirData | None = None) -> tuple[State, Loads]:
@@ -62,16 +62,18 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None) -> tuple[
     ad = air_data(model, x, t, model.rates)
     F_aero_B, M_aero_B = loads_B(C, ad.fc.Q, veh.S_m2, veh.L_axes_m)
     g_I = gravity_I(model.planet, x.r_I)
-    R_BI = ad.R_IB.T
     m = veh.mass(t)
     I_B = veh.inertia(t)
     w = x.omega_B
-    # (1), gravity as a body force m g
-    v_dot = (F_aero_B - veh.mdot_kg_s * x.v_B) / m + R_BI @ g_I - jnp.cross(w, x.v_B)
-    # (2)
-    r_dot = ad.R_IB @ x.v_B
+    # (1), gravity as a body force m g (R_BI g_I = R_IB^T g_I)
+    v_dot = (F_aero_B - veh.mdot_kg_s * x.v_B) / m + matTvec(ad.R_IB, g_I) - jnp.cross(w, x.v_B)
+    # (2): R_IB v_B, which air_data has already formed
+    r_dot = ad.v_I
     # (3); a solve rather than an explicit inverse
-    w_dot = _solve3(I_B, M_aero_B - jnp.cross(w, I_B @ w) - veh._Idot() @ w)
+    M_B = M_aero_B - jnp.cross(w, matvec(I_B, w))
+    if veh.Idot_B_kg_m2_s is not None:  # a static choice: no İ_B term to form otherwise
+        M_B = M_B - matvec(veh._Idot(), w)
+    w_dot = _solve3(I_B, M_B)
     # (4) or its quaternion form
     att_dot = quat_derivative(x.att, w) if x.uses_quaternion else euler321_rates(x.att, w)
     return State(r_I=r_dot, v_B=v_dot, att=att_dot, omega_B=w_dot), Loads(F_aero_B, M_aero_B, g_I)

@@ -41,7 +41,24 @@ __all__ = [
     "euler321_to_quat",
     "quat_to_euler321",
     "euler321_rates",
+    "matvec",
+    "matTvec",
 ]
+
+
+def matvec(A, x):
+    """``A @ x`` for a (3, 3) matrix, written out as products and sums. (3, 3), (3,) -> (3,).
+
+    Under ``vmap`` a ``@`` on a batch of 3x3 matrices becomes a batched ``dot`` that XLA:CPU
+    neither vectorizes across the batch nor fuses with its neighbours; the written-out form
+    is elementwise, so a whole RK4 stage fuses into a few loops (docs/speed.md).
+    """
+    return jnp.stack([A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2] for i in range(3)])
+
+
+def matTvec(A, x):
+    """``A.T @ x`` for a (3, 3) matrix, written out (see :func:`matvec`). -> (3,)."""
+    return jnp.stack([A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2] for i in range(3)])
 
 
 def skew(v):

@@ -22,9 +22,9 @@ import jax.numpy as jnp
 from oracles.interface import FlightCondition
 
 from sixdof_jax.env.atmosphere import AirState, air_state
-from sixdof_jax.env.wind import wind_NED
+from sixdof_jax.env.wind import NoWind, wind_NED
 from sixdof_jax.env.planet import R_EI, R_VE_sc, ecef_to_geodetic_sc, omega_IE_I
-from sixdof_jax.core.rotations import safe_atan2, safe_norm
+from sixdof_jax.core.rotations import matTvec, matvec, safe_atan2, safe_norm
 from sixdof_jax.core.state import R_IB, State
 
 __all__ = ["AirData", "air_data", "RATE_FRAMES"]
@@ -62,16 +62,24 @@ def air_data(model, x: State, t, rates: str = "air") -> AirData:
         rates: ``"air"`` (rates relative to the rotating air mass) or ``"inertial"``.
     """
     planet, veh = model.planet, model.vehicle
+    # 3x3 products written out (rotations.matvec) and identity frames skipped: this runs at
+    # every RK4 stage, and under vmap a batched `@` neither vectorizes nor fuses on XLA:CPU
+    flat = planet.is_flat  # static: I = E = NED, R_EI = R_VE = identity
     R_IB_ = R_IB(x)
-    v_I = R_IB_ @ x.v_B
-    R_EI_ = R_EI(planet, t)
-    g = ecef_to_geodetic_sc(planet, R_EI_ @ x.r_I)  # no inverse trig on the hot path
+    v_I = matvec(R_IB_, x.v_B)
+    R_EI_ = None if flat else R_EI(planet, t)
+    g = ecef_to_geodetic_sc(planet, x.r_I if flat else matvec(R_EI_, x.r_I))  # no inverse trig
     air = air_state(model.atmosphere, g.h)
     w_NED = wind_NED(model.wind, g.h)
-    R_EV = R_VE_sc(planet, g.sin_lat, g.cos_lat, g.sin_lon, g.cos_lon).T
-    w_I = R_EI_.T @ (R_EV @ w_NED)
-    v_air_I = v_I - jnp.cross(omega_IE_I(planet), x.r_I) - w_I
-    v_air_B = R_IB_.T @ v_air_I
+    v_air_I = v_I - jnp.cross(omega_IE_I(planet), x.r_I)
+    if not isinstance(model.wind, NoWind):  # static: still air adds nothing
+        if flat:
+            w_I = w_NED
+        else:
+            R_VE_ = R_VE_sc(planet, g.sin_lat, g.cos_lat, g.sin_lon, g.cos_lon)
+            w_I = matTvec(R_EI_, matTvec(R_VE_, w_NED))
+        v_air_I = v_air_I - w_I
+    v_air_B = matTvec(R_IB_, v_air_I)
     u, v, w = v_air_B[0], v_air_B[1], v_air_B[2]
     V = safe_norm(v_air_B)
     alpha = safe_atan2(w, u)
@@ -79,7 +87,7 @@ def air_data(model, x: State, t, rates: str = "air") -> AirData:
     alpha_t = safe_atan2(safe_norm(v_air_B[1:]), u)
     omega = x.omega_B
     if rates == "air":
-        omega = omega - R_IB_.T @ omega_IE_I(planet)
+        omega = omega - matTvec(R_IB_, omega_IE_I(planet))
     elif rates != "inertial":
         raise ValueError(f"rates={rates!r} is not one of {RATE_FRAMES}")
     rate_hat = omega * _safe_div(0.5, V) * veh.L_axes_m
