@@ -1,0 +1,281 @@
+"""Batch throughput against a hand-written C roofline and the same physics in plain JAX.
+
+In one run, on the same physics (ANF-like finner, linear aeroballistic aero with a Mach table
+for C_A, flat Earth, constant sea-level air, RK4 with frozen aero, no ground stop) and the
+same initial states (the C code's: u = 680 m/s, w = 5 + 0.001 i m/s, q = 0.1 rad/s):
+
+* ``rk4_6dof.c`` built with gcc into a temporary directory and run with 1 and 2 OpenMP
+  threads (skipped with a message when gcc or the file is absent);
+* ``roofline_jax.py``, the same equations written plainly in JAX (vmap + lax.scan), imported
+  from that directory and timed here on one device;
+* this project on the shipped case ``sixdof_jax/data/cases/roofline.toml`` through
+  ``propagate_batch``, on one CPU device and split over ``--host-devices`` CPU devices (and on
+  a GPU when JAX sees one);
+* with ``--memory N``: a batch of N trajectories with ``save_every = n_steps`` in chunks of
+  ``--chunk`` in a child process, whose peak resident memory is printed.
+
+Medians over ``--repeats`` (these machines are noisy: compare the ratios of one run).
+
+The project's frozen scheme holds the aero *coefficients* over the four RK4 stages and
+re-evaluates the dynamic pressure at each stage (paper section II); the C code holds the
+*loads*. The final states therefore differ by the O(Δt) difference of the two schemes, which
+the checksum line prints (about 1e-6 relative over 1,000 steps). ``tests/core/
+test_roofline_case.py`` checks the project against an independent numpy RK4 of its own scheme
+to round-off.
+
+    python benchmarks/bench_roofline.py [--batch 4096] [--steps 1000] [--repeats 3]
+        [--host-devices 2] [--roofline-dir ../shared/bench/roofline] [--memory 100000]
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+if __name__ == "__main__":  # XLA reads this before JAX starts, so before `import jax`
+    _n = sys.argv[sys.argv.index("--host-devices") + 1] if "--host-devices" in sys.argv else "2"
+    if "--memory-child" not in sys.argv and int(_n) > 1:
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + f" --xla_force_host_platform_device_count={_n}").strip()
+
+import argparse
+import contextlib
+import importlib.util
+import io
+import json
+import platform
+import re
+import resource
+import shutil
+import statistics
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import sixdof_jax as sj
+from sixdof_jax.core.state import State
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_time  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def roofline_states(n):
+    """The C code's initial states, batched: r = 0, v_B = (680, 0, 5 + 0.001 i), q = 1, ω = (0, 0.1, 0)."""
+    i = np.arange(n)
+    v = np.zeros((n, 3))
+    v[:, 0], v[:, 2] = 680.0, 5.0 + 1e-3 * i
+    q = np.zeros((n, 4))
+    q[:, 0] = 1.0
+    w = np.zeros((n, 3))
+    w[:, 1] = 0.1
+    return State(r_I=jnp.zeros((n, 3)), v_B=jnp.asarray(v), att=jnp.asarray(q),
+                 omega_B=jnp.asarray(w))
+
+
+def checksum(x: State) -> float:
+    """The roofline's checksum: sum over the batch of r_x + q_y (q = [w, x, y, z])."""
+    return float(np.sum(np.asarray(x.r_I[:, 0]) + np.asarray(x.att[:, 2])))
+
+
+def run_c(src: Path, n, steps, repeats):
+    """Build rk4_6dof.c and run it with 1 and 2 threads: {threads: (Msteps/s median, check)}."""
+    gcc = shutil.which("gcc")
+    if gcc is None or not src.is_file():
+        print(f"# C roofline skipped: {'gcc not found' if gcc is None else f'no {src}'}")
+        return {}
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = Path(tmp) / "rk4"
+        r = subprocess.run([gcc, "-O3", "-march=native", "-fopenmp", str(src), "-o", str(exe),
+                            "-lm"], capture_output=True, text=True)
+        if r.returncode:
+            print(f"# C roofline skipped: gcc failed: {r.stderr.strip()[:300]}")
+            return {}
+        for threads in (1, 2):
+            rates, check = [], None
+            for _ in range(repeats):
+                p = subprocess.run([str(exe), str(n), str(steps)], capture_output=True,
+                                   text=True, env={**os.environ, "OMP_NUM_THREADS": str(threads)},
+                                   timeout=600)
+                rates.append(float(re.search(r"Msteps_per_s=([\d.]+)", p.stdout).group(1)))
+                check = float(re.search(r"check=(\S+)", p.stdout).group(1))
+            out[threads] = (statistics.median(rates) * 1e6, check)
+    return out
+
+
+def load_plain_jax(path: Path):
+    """Import roofline_jax.py (it runs itself once on import: at a tiny size here)."""
+    if not path.is_file():
+        print(f"# plain-JAX roofline skipped: no {path}")
+        return None
+    argv = sys.argv
+    sys.argv = [str(path), "8", "2"]
+    try:
+        spec = importlib.util.spec_from_file_location("roofline_jax", path)
+        mod = importlib.util.module_from_spec(spec)
+        with contextlib.redirect_stdout(io.StringIO()):
+            spec.loader.exec_module(mod)
+    finally:
+        sys.argv = argv
+    return mod
+
+
+def time_plain_jax(mod, n, steps, repeats, device):
+    s0 = jnp.zeros((n, 13)).at[:, 3].set(680.0).at[:, 5].set(5.0 + 1e-3 * jnp.arange(n))
+    s0 = jax.device_put(s0.at[:, 6].set(1.0).at[:, 11].set(0.1), device)
+    f = jax.jit(jax.vmap(mod.run, in_axes=(0, None)), static_argnums=1)
+    t = time.perf_counter()
+    out = jax.block_until_ready(f(s0, steps))
+    first = time.perf_counter() - t
+    el = median_time(lambda: f(s0, steps), repeats)
+    return n * steps / el, first, float(jnp.sum(out[:, 0] + out[:, 8])), np.asarray(out)
+
+
+def time_project(case, x0, steps, repeats, devices, chunk_size=None):
+    run = lambda: propagate_batch_end(case, x0, steps, devices, chunk_size)  # noqa: E731
+    t = time.perf_counter()
+    x_end = jax.block_until_ready(run())
+    first = time.perf_counter() - t
+    el = median_time(run, repeats)
+    return x0.r_I.shape[0] * steps / el, first, x_end
+
+
+def propagate_batch_end(case, x0, steps, devices, chunk_size=None):
+    x0 = jax.device_put(x0, devices[0]) if len(devices) == 1 else x0
+    return sj.propagate_batch(case.model, x0, devices=devices, chunk_size=chunk_size,
+                              dt=case.dt, n_steps=steps, save_every=steps,
+                              scheme=case.scheme, stop_alt_m=None).x_end
+
+
+def memory_child(n, steps, chunk):
+    """Run n trajectories in chunks in this (fresh) process; print the peak RSS as JSON."""
+    case = sj.load_case("roofline")
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    t = time.perf_counter()
+    x_end = jax.block_until_ready(propagate_batch_end(case, roofline_states(n), steps,
+                                                      jax.devices()[:1], chunk))
+    el = time.perf_counter() - t
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
+    print(json.dumps({"n": n, "steps": steps, "chunk": chunk, "peak_GiB": peak,
+                      "before_GiB": rss0, "wall_s": el,
+                      "finite": bool(np.all(np.isfinite(np.asarray(x_end.r_I))))}))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, default=4096)
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--host-devices", type=int, default=2,
+                    help="CPU devices for the split run (sets XLA_FLAGS before JAX starts)")
+    ap.add_argument("--roofline-dir", type=Path, default=None,
+                    help="where rk4_6dof.c and roofline_jax.py are (default: ../shared/bench/"
+                         "roofline from the repository root, else the first shared/bench/"
+                         "roofline above it)")
+    ap.add_argument("--memory", type=int, default=0, metavar="N",
+                    help="also run N trajectories (save_every = n_steps) in chunks and print "
+                         "the peak memory (a child process)")
+    ap.add_argument("--chunk", type=int, default=8192, help="chunk size for --memory")
+    ap.add_argument("--memory-steps", type=int, default=100,
+                    help="steps for --memory (the peak does not grow with them)")
+    ap.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.memory_child:
+        return memory_child(args.memory, args.steps, args.chunk)
+
+    N, S, R = args.batch, args.steps, args.repeats
+    if args.roofline_dir is None:
+        args.roofline_dir = REPO.parent / "shared" / "bench" / "roofline"
+        for up in REPO.parents:
+            if not args.roofline_dir.is_dir() and (up / "shared" / "bench" / "roofline").is_dir():
+                args.roofline_dir = up / "shared" / "bench" / "roofline"
+    rows = []  # (what, device, traj-steps/s, first call s)
+    c = run_c(args.roofline_dir / "rk4_6dof.c", N, S, R)
+    for threads, (rate, _) in sorted(c.items()):
+        rows.append((f"C roofline, {threads} OpenMP thread{'s' * (threads > 1)}", "cpu", rate, None))
+
+    cpus = jax.devices("cpu")
+    try:
+        gpus = jax.devices("gpu")
+    except RuntimeError:
+        gpus = []
+    mod = load_plain_jax(args.roofline_dir / "roofline_jax.py")
+    plain = {}
+    if mod is not None:
+        for dev in [cpus[0], *gpus[:1]]:
+            rate, first, chk, out = time_plain_jax(mod, N, S, R, dev)
+            plain[dev.platform] = (rate, chk, out)
+            rows.append(("plain JAX (roofline_jax.py), 1 device", str(dev), rate, first))
+
+    case = sj.load_case("roofline")
+    x0 = roofline_states(N)
+    proj = {}
+    configs = [("1 device", cpus[:1])]
+    if len(cpus) > 1:
+        configs.append((f"{len(cpus)} host devices", cpus))
+    if gpus:
+        configs.append(("1 GPU", gpus[:1]))
+    for label, devs in configs:
+        rate, first, x_end = time_project(case, x0, S, R, devs)
+        proj[label] = (rate, x_end)
+        rows.append((f"sixdof_jax roofline.toml, {label}", ", ".join(map(str, devs)), rate, first))
+
+    print(f"# roofline physics, batch {N} x {S} steps; jax {jax.__version__}, "
+          f"{os.cpu_count()} CPUs, {platform.machine()}; medians of {R}")
+    ref_c2 = c.get(2, (None,))[0]
+    ref_j = plain.get("cpu", (None,))[0]
+    hdr = (f"{'run':44s} {'device':22s} {'traj-steps/s':>12s} {'first call s':>12s} "
+           f"{'x C 2 thr':>9s} {'x plain JAX':>11s}")
+    print(hdr)
+    print("-" * len(hdr))
+    for what, dev, rate, first in rows:
+        rc = f"{rate / ref_c2:9.2f}" if ref_c2 else f"{'-':>9s}"
+        rj = f"{rate / ref_j:11.2f}" if ref_j else f"{'-':>11s}"
+        fs = f"{first:12.2f}" if first is not None else f"{'-':>12s}"
+        print(f"{what:44s} {dev[:22]:22s} {rate:12.3e} {fs} {rc} {rj}")
+
+    # agreement with the roofline's physics (same initial states)
+    x1 = proj["1 device"][1]
+    chk = checksum(x1)
+    print(f"\n# checksum sum(r_x + q_y): sixdof_jax {chk:.9e}", end="")
+    if 1 in c:
+        print(f", C {c[1][1]:.9e} (relative difference {abs(chk / c[1][1] - 1):.1e}, the "
+              "O(dt) difference of frozen coefficients vs frozen loads)", end="")
+    print()
+    if "cpu" in plain:
+        out = plain["cpu"][2]
+        got = np.concatenate([np.asarray(a) for a in (x1.r_I, x1.v_B, x1.att, x1.omega_B)], 1)
+        scale = np.array([300.0] * 3 + [680.0] * 3 + [1.0] * 7)
+        print(f"# max |sixdof_jax - plain JAX| over the batch, scaled (r/300 m, v/680 m/s, q, "
+              f"omega): {np.max(np.abs(got - out) / scale):.1e}")
+    for label, (_, x) in proj.items():
+        if label != "1 device":
+            d = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+                    for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(x1)))
+            print(f"# {label} vs 1 device: max abs difference {d:.1e}")
+
+    if args.memory:
+        cmd = [sys.executable, __file__, "--memory-child", "--memory", str(args.memory),
+               "--steps", str(args.memory_steps), "--chunk", str(args.chunk)]
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+        r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600)
+        if r.returncode:
+            print(f"# memory run failed: {r.stderr.strip()[-500:]}")
+        else:
+            m = json.loads(r.stdout.strip().splitlines()[-1])
+            print(f"# memory: {m['n']} trajectories x {m['steps']} steps, save_every = n_steps, "
+                  f"chunks of {m['chunk']}, 1 device: peak RSS {m['peak_GiB']:.2f} GiB "
+                  f"(process before the run {m['before_GiB']:.2f} GiB), {m['wall_s']:.1f} s, "
+                  f"finite: {m['finite']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
