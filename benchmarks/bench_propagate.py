@@ -7,11 +7,15 @@ Prints one table: compile time, run time per trajectory and per step, steps per 
   with ``--host-devices N``, split over N CPU devices by ``propagate_batch`` (XLA runs one
   program per thread, so this is how a batch uses several cores);
 * the baseline measured in the same run: the same physics as a plain numpy RK4 loop
-  (the way one would write it without JAX), timed on fewer steps and scaled per step.
+  (the way one would write it without JAX), timed on fewer steps and scaled per step;
+* one SIAD shot (the shipped case ``siad_2643``: 1,337 steps, SIAD surrogate aero);
+* with ``--cli``: ``sixdof run nesc_06`` as a whole process (imports, compile, outputs) on a
+  cold persistent compilation cache (a fresh temporary directory), on the warm one, and with
+  ``--no-cache``.
 
 Times are medians over repeats (these machines are noisy: compare the ratios).
 
-    python benchmarks/bench_propagate.py [--batch 1000] [--repeats 5] [--host-devices 2]
+    python benchmarks/bench_propagate.py [--batch 1000] [--repeats 5] [--host-devices 2] [--cli]
 """
 
 from __future__ import annotations
@@ -26,7 +30,10 @@ if "--host-devices" in sys.argv:  # XLA reads this before JAX starts, so before 
 
 import argparse
 import platform
+import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -44,6 +51,29 @@ from sixdof_jax.core.state import initial_state
 from sixdof_jax.core.vehicle import Vehicle
 
 from _timing import median_time  # noqa: E402  (benchmarks/ is on sys.path)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cli_times(repeats):
+    """Whole-process wall times of `sixdof run nesc_06`: cold cache, warm cache, no cache."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "SIXDOF_JAX_CACHE": str(Path(tmp) / "cache"),
+               "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+        env.pop("XLA_FLAGS", None)  # one device, as a user runs it
+
+        def run(*extra):
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "sixdof_jax.cli", "run", "nesc_06", "--out",
+                            str(Path(tmp) / "out"), *extra], env=env, check=True,
+                           capture_output=True, timeout=900)
+            return time.perf_counter() - t
+
+        out["cold cache"] = run()
+        out["warm cache"] = sorted(run() for _ in range(max(1, repeats)))[max(1, repeats) // 2]
+        out["--no-cache"] = run("--no-cache")
+    return out
 
 FT, SLUG = 0.3048, 14.593902937
 DT, N_STEPS, SAVE_EVERY = 0.01, 3000, 10
@@ -107,6 +137,8 @@ def main(argv=None):
     ap.add_argument("--baseline-steps", type=int, default=300)
     ap.add_argument("--host-devices", type=int, default=1,
                     help="split the batch over this many CPU devices (sets XLA_FLAGS)")
+    ap.add_argument("--cli", action="store_true",
+                    help="also time `sixdof run nesc_06` whole-process, cold and warm cache")
     args = ap.parse_args(argv)
 
     model, x0 = nesc06()
@@ -142,6 +174,13 @@ def main(argv=None):
     if len(jax.devices()) > 1:
         split = batch_on(jax.devices())
 
+    siad = sixdof_jax.load_case("siad_2643")
+    run_s = lambda: sixdof_jax.run_case(siad).x_end  # noqa: E731
+    t = time.perf_counter()
+    jax.block_until_ready(run_s())
+    compile_s = time.perf_counter() - t
+    t_s = median_time(run_s, args.repeats)
+
     nb = args.baseline_steps
     t_np = median_time(lambda: numpy_baseline(nb), max(1, args.repeats // 2)) * N_STEPS / nb
 
@@ -162,6 +201,12 @@ def main(argv=None):
         rate = n * N_STEPS / tr
         print(f"{name:34s} {c:9.2f} {tr:9.4f} {1e6 * tr / (n * N_STEPS):9.3f} "
               f"{rate:13.3e} {rate / base_rate:10.1f}")
+    print(f"\n# one SIAD shot (siad_2643, {siad.n_steps} steps): compile + first run "
+          f"{compile_s:.2f} s, after compile {1e3 * t_s:.2f} ms "
+          f"({1e6 * t_s / siad.n_steps:.2f} us/step)")
+    if args.cli:
+        for k, v in cli_times(args.repeats // 2 + 1).items():
+            print(f"# sixdof run nesc_06, whole process, {k}: {v:.2f} s")
 
 
 if __name__ == "__main__":

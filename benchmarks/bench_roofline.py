@@ -24,7 +24,7 @@ test_roofline_case.py`` checks the project against an independent numpy RK4 of i
 to round-off.
 
     python benchmarks/bench_roofline.py [--batch 4096] [--steps 1000] [--repeats 3]
-        [--host-devices 2] [--roofline-dir ../shared/bench/roofline] [--memory 100000]
+        [--host-devices 2] [--roofline-dir DIR] [--memory 100000]
 """
 
 from __future__ import annotations
@@ -176,8 +176,8 @@ def main(argv=None):
     ap.add_argument("--host-devices", type=int, default=2,
                     help="CPU devices for the split run (sets XLA_FLAGS before JAX starts)")
     ap.add_argument("--roofline-dir", type=Path, default=None,
-                    help="where rk4_6dof.c and roofline_jax.py are (default: ../shared/bench/"
-                         "roofline from the repository root, else the first shared/bench/"
+                    help="where rk4_6dof.c and roofline_jax.py are (default: shared/bench/"
+                         "roofline beside the repository root, else the first shared/bench/"
                          "roofline above it)")
     ap.add_argument("--memory", type=int, default=0, metavar="N",
                     help="also run N trajectories (save_every = n_steps) in chunks and print "

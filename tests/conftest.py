@@ -12,3 +12,6 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (
         os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
     ).strip()
+
+# the CLI caches compiled programs in ~/.cache by default: tests must not write there
+os.environ.setdefault("SIXDOF_JAX_CACHE", "off")

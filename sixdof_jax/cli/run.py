@@ -17,10 +17,17 @@ def add_parser(sub) -> None:
                    help="output directory (created if missing)")
     r.add_argument("--progress", action="store_true", help="show a progress bar")
     r.add_argument("--plot", action="store_true", help="also write trajectory.png")
+    r.add_argument("--no-cache", action="store_true",
+                   help="do not use the persistent compilation cache (default: on, in "
+                        "~/.cache/sixdof_jax/jax; SIXDOF_JAX_CACHE=off|DIR turns it off or "
+                        "moves it)")
 
 
 def main(args) -> int:
+    from sixdof_jax._cache import enable_compilation_cache
     from sixdof_jax.io import CaseError, load_case
+
+    enable_compilation_cache(not getattr(args, "no_cache", False))
 
     try:
         case = load_case(args.case)

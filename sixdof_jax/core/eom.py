@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from sixdof_jax.aero.base import AeroContext, AeroResult, loads_B
-from sixdof_jax.env.airdata import AirData, air_data
+from sixdof_jax.env.airdata import AirData, R_IB_rows, air_data
 from sixdof_jax.env.planet import gravity_I
 from sixdof_jax.core.rotations import euler321_rates, matTvec, matvec, quat_derivative
 from sixdof_jax.core.state import State
@@ -66,7 +66,7 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None) -> tuple[
     I_B = veh.inertia(t)
     w = x.omega_B
     # (1), gravity as a body force m g (R_BI g_I = R_IB^T g_I)
-    v_dot = (F_aero_B - veh.mdot_kg_s * x.v_B) / m + matTvec(ad.R_IB, g_I) - jnp.cross(w, x.v_B)
+    v_dot = (F_aero_B - veh.mdot_kg_s * x.v_B) / m + matTvec(R_IB_rows(x), g_I) - jnp.cross(w, x.v_B)
     # (2): R_IB v_B, which air_data has already formed
     r_dot = ad.v_I
     # (3); a solve rather than an explicit inverse

@@ -164,6 +164,23 @@ def _all_finite(x: State):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
 
 
+def _scan_keep_first(step, carry, n, y0):
+    """Run ``carry, y = step(carry)`` ``n`` times in one ``lax.scan``; return the last carry
+    and the first ``y`` (``y0``: any value of y's structure, shapes and dtypes).
+
+    The same as ``lax.scan`` over ``n`` steps followed by ``ys[0]``, without stacking all ``n``
+    outputs (for a batch with ``save_every = n_steps`` that stack is n_steps x batch x 6
+    doubles, written at every step; here one selected copy is carried instead).
+    """
+    def body(c, i):
+        c, y_first = c
+        c, y = step(c)
+        return (c, jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), y, y_first)), None
+
+    (carry, y_first), _ = jax.lax.scan(body, (carry, y0), jnp.arange(n))
+    return carry, y_first
+
+
 @functools.partial(
     jax.jit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress")
 )
@@ -224,10 +241,11 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         # one compiled step body; the first step of a block gives the coefficients at the
         # saved state
         x, t, done = carry[0], carry[1], carry[3]
-        carry, res = jax.lax.scan(lambda c, _: one_step(c), carry, None, length=save_every)
+        res_zero = AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32))
+        carry, res0 = _scan_keep_first(one_step, carry, save_every, res_zero)
         if progress:
             jax.debug.callback(_progress_update, k, ordered=True)
-        return carry, (x, t, res.C[0], res.status[0], ~done)
+        return carry, (x, t, res0.C, res0.status, ~done)
 
     n_save = n_steps // save_every
     a_init = _altitude(model, x0, t0) if ground_stop else jnp.asarray(0.0)

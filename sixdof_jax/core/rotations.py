@@ -43,6 +43,7 @@ __all__ = [
     "euler321_rates",
     "matvec",
     "matTvec",
+    "quat_to_dcm_rows",
 ]
 
 
@@ -51,14 +52,15 @@ def matvec(A, x):
 
     Under ``vmap`` a ``@`` on a batch of 3x3 matrices becomes a batched ``dot`` that XLA:CPU
     neither vectorizes across the batch nor fuses with its neighbours; the written-out form
-    is elementwise, so a whole RK4 stage fuses into a few loops (docs/speed.md).
+    is elementwise, so a whole RK4 stage fuses into a few loops (docs/speed.md). ``A`` may
+    also be nested rows of scalars (:func:`quat_to_dcm_rows`), which XLA never materializes.
     """
-    return jnp.stack([A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2] for i in range(3)])
+    return jnp.stack([A[i][0] * x[0] + A[i][1] * x[1] + A[i][2] * x[2] for i in range(3)])
 
 
 def matTvec(A, x):
     """``A.T @ x`` for a (3, 3) matrix, written out (see :func:`matvec`). -> (3,)."""
-    return jnp.stack([A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2] for i in range(3)])
+    return jnp.stack([A[0][i] * x[0] + A[1][i] * x[1] + A[2][i] * x[2] for i in range(3)])
 
 
 def skew(v):
@@ -107,13 +109,16 @@ def quat_normalize(q):
 
 def quat_to_dcm(q):
     """``R_AB`` from ``q_AB`` (need not be exactly unit: normalized first). (4,) -> (3, 3)."""
+    return jnp.array(quat_to_dcm_rows(q))
+
+
+def quat_to_dcm_rows(q):
+    """:func:`quat_to_dcm` as a tuple of three rows of three scalars (for :func:`matvec`)."""
     w, x, y, z = quat_normalize(q)
-    return jnp.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
     )
 
 

@@ -24,10 +24,10 @@ from oracles.interface import FlightCondition
 from sixdof_jax.env.atmosphere import AirState, air_state
 from sixdof_jax.env.wind import NoWind, wind_NED
 from sixdof_jax.env.planet import R_EI, R_VE_sc, ecef_to_geodetic_sc, omega_IE_I
-from sixdof_jax.core.rotations import matTvec, matvec, safe_atan2, safe_norm
+from sixdof_jax.core.rotations import matTvec, matvec, quat_to_dcm_rows, safe_atan2, safe_norm
 from sixdof_jax.core.state import R_IB, State
 
-__all__ = ["AirData", "air_data", "RATE_FRAMES"]
+__all__ = ["AirData", "air_data", "RATE_FRAMES", "R_IB_rows"]
 
 RATE_FRAMES = ("inertial", "air")
 
@@ -44,6 +44,13 @@ class AirData(NamedTuple):
     v_I: jax.Array  #: (3,) inertial velocity in I
     v_air_B: jax.Array  #: (3,) air-relative velocity in B
     wind_NED: jax.Array  #: (3,)
+
+
+def R_IB_rows(x: State):
+    """``R_IB`` of the state as rows of scalars (quaternion) or a (3, 3) array (Euler), for
+    :func:`~sixdof_jax.core.rotations.matvec`: the matrix itself is never formed on the hot
+    path."""
+    return quat_to_dcm_rows(x.att) if x.uses_quaternion else R_IB(x)
 
 
 def _safe_div(a, b):
@@ -65,7 +72,7 @@ def air_data(model, x: State, t, rates: str = "air") -> AirData:
     # 3x3 products written out (rotations.matvec) and identity frames skipped: this runs at
     # every RK4 stage, and under vmap a batched `@` neither vectorizes nor fuses on XLA:CPU
     flat = planet.is_flat  # static: I = E = NED, R_EI = R_VE = identity
-    R_IB_ = R_IB(x)
+    R_IB_ = R_IB_rows(x)
     v_I = matvec(R_IB_, x.v_B)
     R_EI_ = None if flat else R_EI(planet, t)
     g = ecef_to_geodetic_sc(planet, x.r_I if flat else matvec(R_EI_, x.r_I))  # no inverse trig
@@ -106,5 +113,5 @@ def air_data(model, x: State, t, rates: str = "air") -> AirData:
         r_hat=rate_hat[2],
     )
     return AirData(fc=fc, air=air, lat=jnp.arctan2(g.sin_lat, g.cos_lat),
-                   lon=jnp.arctan2(g.sin_lon, g.cos_lon), alt=g.h, R_IB=R_IB_, v_I=v_I,
+                   lon=jnp.arctan2(g.sin_lon, g.cos_lon), alt=g.h, R_IB=jnp.asarray(R_IB_), v_I=v_I,
                    v_air_B=v_air_B, wind_NED=w_NED)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import math
 from pathlib import Path
@@ -110,7 +111,10 @@ def _sample(model, x, t, C):
     return {name: jnp.asarray(v, dtype=float) for (name, _), v in zip(COLUMNS, vals)}
 
 
-@jax.jit
+# LLVM -O0: the table runs once over a few hundred samples, so machine-code quality is
+# irrelevant and the compile (a second one after propagate's, on a cold cache) takes about
+# half as long; results are the same (HLO optimizations and float semantics are unchanged)
+@functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
 def _table_jit(model, xs, ts, Cs):
     return jax.vmap(lambda x, t, C: _sample(model, x, t, C))(xs, ts, Cs)
 

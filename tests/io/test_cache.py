@@ -1,0 +1,59 @@
+"""The CLI's persistent compilation cache: where it lives, how it is turned off, and that a
+second run loads what the first compiled and writes the same outputs."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sixdof_jax._cache import ENV_VAR, cache_dir
+from sixdof_jax.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_cache_dir_settings(monkeypatch, tmp_path):
+    monkeypatch.delenv(ENV_VAR, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == tmp_path / "xdg" / "sixdof_jax" / "jax"
+    assert cache_dir(enabled=False) is None
+    for off in ("off", "OFF", "0", "none", "false"):
+        monkeypatch.setenv(ENV_VAR, off)
+        assert cache_dir() is None
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "mine"))
+    assert cache_dir() == tmp_path / "mine"
+
+
+def test_no_cache_flag_leaves_the_directory_alone(monkeypatch, tmp_path, capsys):
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "cache"))
+    # a missing case stops the run after the cache decision, before any compile
+    assert main(["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o"),
+                 "--no-cache"]) == 2
+    assert not (tmp_path / "cache").exists()
+    assert "no such file" in capsys.readouterr().err
+
+
+def _run(case, out, cache):
+    env = {**os.environ, ENV_VAR: str(cache),
+           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    r = subprocess.run([sys.executable, "-m", "sixdof_jax.cli", "run", case, "--out", str(out)],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr
+    return (out / "trajectory.csv").read_text()
+
+
+@pytest.mark.slow
+def test_second_run_loads_the_cache_and_writes_the_same_outputs(tmp_path):
+    cache = tmp_path / "cache"
+    first = _run("nesc_01", tmp_path / "a", cache)
+    entries = sorted(p.name for p in cache.iterdir())
+    assert any("propagate" in n for n in entries) and any("table" in n for n in entries)
+    second = _run("nesc_01", tmp_path / "b", cache)
+    assert second == first
+    # nothing new to compile for the same case: no new program entries
+    assert {n for n in (p.name for p in cache.iterdir()) if "propagate" in n or "table" in n} \
+        == {n for n in entries if "propagate" in n or "table" in n}
