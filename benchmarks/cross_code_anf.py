@@ -42,7 +42,11 @@ component (a small coordinate in ECI, resolved to 1e-14 m) shows the curvature t
 scales as 1/R (``tests/aero/test_oracles.py`` checks it at 1e9 and 4e9 m).
 
     python benchmarks/cross_code_anf.py [--out out/cross_code] [--radii 1e9 4e9 1.6e10]
-                                        [--alt-m 0]
+                                        [--alt-m 0] [--freeze coefficients|loads|both]
+
+``--freeze``: what a frozen step holds (docs/cfd.md): the paper's coefficients (Q re-evaluated
+per stage), FUN3D 6DOF's loads, or both in turn, with a table of how far the two flat runs
+are apart.
 """
 
 from __future__ import annotations
@@ -79,7 +83,7 @@ def _rotation_angle(R):
     return np.arctan2(np.linalg.norm(s, axis=1), c)
 
 
-def run_pair(R_m: float, alt_m: float = 0.0):
+def run_pair(R_m: float, alt_m: float = 0.0, freeze: str = "coefficients"):
     """Flat and pseudo-flat (radius R_m) runs of the ANF drop; errors and predictions."""
     flat_case = load_case("anf_drop")
     pf_case = load_case("anf_drop_pseudo_flat")
@@ -94,7 +98,7 @@ def run_pair(R_m: float, alt_m: float = 0.0):
     x0_s = initial_state(planet, lat=0.0, lon=0.0, alt=alt_m, v_NED=v_NED, euler=zeros,
                          omega_B=zeros)
     kw = dict(dt=flat_case.dt, n_steps=flat_case.n_steps, scheme=flat_case.scheme,
-              stop_alt_m=None)
+              stop_alt_m=None, freeze=freeze)
     tf = propagate(flat_case.model, x0_f, **kw)
     ts = propagate(model_s, x0_s, **kw)
 
@@ -191,10 +195,31 @@ def main(argv=None):
                     help="pseudo-flat radii [m]; the first is plotted")
     ap.add_argument("--alt-m", type=float, default=0.0,
                     help="initial height on both planets [m] (0: g = g0 on both)")
+    ap.add_argument("--freeze", default="coefficients", choices=["coefficients", "loads", "both"],
+                    help="what a frozen step holds")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
+    if args.freeze == "both":
+        by = {}
+        for fz in ("coefficients", "loads"):
+            print(f"\n===== freeze = {fz} =====")
+            by[fz] = _report(args, fz)
+        a, b = by["coefficients"], by["loads"]
+        dr = np.linalg.norm(np.asarray(a["tf"].x.r_I) - np.asarray(b["tf"].x.r_I), axis=1)
+        R_rel = np.einsum("nji,njk->nik", np.asarray(jax.vmap(quat_to_dcm)(a["tf"].x.att)),
+                          np.asarray(jax.vmap(quat_to_dcm)(b["tf"].x.att)))
+        ang = _rotation_angle(R_rel)
+        print("\nflat Earth, freeze = coefficients vs loads (same step, same aero):")
+        print(f"{'step':>5} {'|dr| [m]':>10} {'angle [rad]':>12}")
+        for n in (1, 10, 50, 100, 200):
+            n = min(n, dr.size - 1)
+            print(f"{n:5d} {dr[n]:10.2e} {ang[n]:12.2e}")
+        return
+    _report(args, args.freeze)
 
-    results = [run_pair(R, args.alt_m) for R in args.radii]
+
+def _report(args, freeze):
+    results = [run_pair(R, args.alt_m, freeze) for R in args.radii]
     for res in results:
         table(res)
 
@@ -218,9 +243,10 @@ def main(argv=None):
           "lies under it. Orientation: ours is the pure geometric x/R (6e-8 rad); the paper's "
           "larger 1e-7-1e-4 came from the two CFD runs (roll first: the grid resolves C_LL to "
           "1e-5 only), which a surrogate on both sides does not have.")
-    path = os.path.join(args.out, "cross_code_anf.png")
+    path = os.path.join(args.out, f"cross_code_anf_{freeze}.png")
     plot(r0, path)
     print(f"\nplot: {path}")
+    return r0
 
 
 if __name__ == "__main__":

@@ -51,8 +51,12 @@ def _solve3(A, b):
     return jnp.stack([c0, c1, c2], axis=1) @ b / jnp.dot(A[0], c0)
 
 
-def state_derivative(model, x: State, t, C, ad: AirData | None = None) -> tuple[State, Loads]:
+def state_derivative(model, x: State, t, C, ad: AirData | None = None,
+                     extra_B=None) -> tuple[State, Loads]:
     """``Ẋ = f(X, t)`` (paper eq. 6) for given aero coefficients ``C`` (6,).
+
+    ``extra_B``: an optional extra body load ``(F_B, M_B)`` [N, N m about the CG, B axes]
+    added to the aero load (RCS jet thrust, :mod:`sixdof_jax.cfd.jets`; held loads).
 
     The coefficients are an argument so that the integrator can hold them across the RK4
     stages (frozen aero) or re-evaluate them per stage. The dynamic pressure, gravity and the
@@ -61,6 +65,8 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None) -> tuple[
     veh = model.vehicle
     ad = air_data(model, x, t, model.rates)
     F_aero_B, M_aero_B = loads_B(C, ad.fc.Q, veh.S_m2, veh.L_axes_m)
+    if extra_B is not None:
+        F_aero_B, M_aero_B = F_aero_B + extra_B[0], M_aero_B + extra_B[1]
     g_I = gravity_I(model.planet, x.r_I)
     R_BI = ad.R_IB.T
     m = veh.mass(t)

@@ -14,6 +14,12 @@ order when they are constant (``tests/core/test_integrate.py`` measures both).
 and stops cleanly on an event: ground impact, a final time, a non-finite state or a failed
 oracle. After the event the state is held, later samples are masked (``valid``), and the
 trajectory reports which event ended it and when.
+
+What a frozen step holds (``freeze``, static): ``"coefficients"`` (default, the paper's POST2
+coupling) holds the six coefficients and re-evaluates the dynamic pressure at each stage, so
+the aero load follows Q(t); ``"loads"`` (what the FUN3D 6DOF library does) holds the body-axis
+aero force and moment computed at ``X(t_n)``. Both are first order in the aero; they differ by
+the stage-to-stage change of Q (``benchmarks/cross_code_anf.py --freeze``; docs/cfd.md).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 from sixdof_jax._checks import is_concrete
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
-from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
+from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult, loads_B
 from sixdof_jax.core.eom import aero_coefficients, state_derivative
 from sixdof_jax.env.planet import R_EI, ecef_to_geodetic_sc
 from sixdof_jax.core.rotations import quat_normalize
@@ -46,6 +52,7 @@ from sixdof_jax.core.state import State
 
 __all__ = [
     "SCHEMES",
+    "FREEZES",
     "EVENTS",
     "COMPLETED",
     "GROUND_IMPACT",
@@ -58,6 +65,7 @@ __all__ = [
 ]
 
 SCHEMES = ("frozen", "standard")
+FREEZES = ("coefficients", "loads")
 
 
 def _axpy(x, h, k):
@@ -71,7 +79,8 @@ def _renormalize(x: State) -> State:
     return x
 
 
-def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0) -> tuple[State, AeroResult]:
+def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
+             freeze: str = "coefficients", extra_B=None) -> tuple[State, AeroResult]:
     """One RK4 step from ``(x, t)`` to ``t + dt`` (paper eqs. 7–8, k4 corrected).
 
     Arguments:
@@ -81,6 +90,9 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0) -> tuple
         scheme: ``"frozen"`` (aero asked once, at ``X(t_n)``, held across the stages) or
             ``"standard"`` (aero at every stage).
         step: the step index n, passed to the oracle.
+        freeze: for the frozen scheme, what is held across the stages: ``"coefficients"``
+            (Q re-evaluated per stage) or ``"loads"`` (the aero force and moment at X(t_n)).
+        extra_B: optional extra body load ``(F_B, M_B)`` held over the step (jet thrust).
 
     Returns:
         ``(x_next, aero)``: the new state (quaternion renormalized) and the aero result at
@@ -88,20 +100,27 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0) -> tuple
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
+    if freeze not in FREEZES:
+        raise ValueError(f"freeze={freeze!r} is not one of {FREEZES}")
     if scheme == "standard" and getattr(getattr(model.aero, "oracle", None), "stateless", True) is False:
         # a step-keyed stateful oracle (CFD) answers once per step: four stage requests
         # would silently get the same answer, i.e. a frozen step under another name
         raise ValueError("scheme='standard' needs an oracle that can be asked at every RK4 "
                          "stage; this oracle is stateful (stateless = False): use 'frozen'")
     res1, ad1 = aero_coefficients(model, x, t, step, dt)
+    C_held, held_B = res1.C, extra_B
+    if scheme == "frozen" and freeze == "loads":
+        F1, M1 = loads_B(res1.C, ad1.fc.Q, model.vehicle.S_m2, model.vehicle.L_axes_m)
+        C_held = jnp.zeros_like(res1.C)
+        held_B = (F1, M1) if extra_B is None else (F1 + extra_B[0], M1 + extra_B[1])
 
     def f(xs, ts):
         if scheme == "frozen":
-            return state_derivative(model, xs, ts, res1.C)[0]
+            return state_derivative(model, xs, ts, C_held, extra_B=held_B)[0]
         res, ad = aero_coefficients(model, xs, ts, step, dt)
-        return state_derivative(model, xs, ts, res.C, ad)[0]
+        return state_derivative(model, xs, ts, res.C, ad, extra_B=extra_B)[0]
 
-    k1 = state_derivative(model, x, t, res1.C, ad1)[0]
+    k1 = state_derivative(model, x, t, res1.C, ad1, extra_B=extra_B)[0]
     k2 = f(_axpy(x, 0.5 * dt, k1), t + 0.5 * dt)
     k3 = f(_axpy(x, 0.5 * dt, k2), t + 0.5 * dt)
     k4 = f(_axpy(x, dt, k3), t + dt)  # erratum: the paper prints k1 here
@@ -165,10 +184,11 @@ def _all_finite(x: State):
 
 
 @functools.partial(
-    jax.jit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress")
+    jax.jit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress",
+                              "freeze")
 )
 def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, scheme,
-               ground_stop, progress):
+               ground_stop, progress, freeze="coefficients"):
     dt = jnp.asarray(dt, dtype=float)
     t0 = jnp.asarray(t0, dtype=float)
     has_t_final = t_final is not None
@@ -179,7 +199,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         h = jnp.clip(t_final - t, 0.0, dt) if has_t_final else dt
 
         def advance(_):
-            return rk4_step(model, x, t, h, scheme=scheme, step=n)
+            return rk4_step(model, x, t, h, scheme=scheme, step=n, freeze=freeze)
 
         def hold(_):
             return x, AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32))
@@ -267,7 +287,7 @@ def _progress_update(k):
         bar.update(1)
 
 
-def check_settings(*, dt, n_steps, save_every=1, scheme="frozen") -> None:
+def check_settings(*, dt, n_steps, save_every=1, scheme="frozen", freeze="coefficients") -> None:
     """Validate :func:`propagate`'s settings (``dt`` only where it is concrete).
 
     Raises:
@@ -276,6 +296,8 @@ def check_settings(*, dt, n_steps, save_every=1, scheme="frozen") -> None:
     require_x64()
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
+    if freeze not in FREEZES:
+        raise ValueError(f"freeze={freeze!r} is not one of {FREEZES}")
     if not (isinstance(n_steps, (int, np.integer)) and n_steps > 0):
         raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
     if not (isinstance(save_every, (int, np.integer)) and save_every > 0):
@@ -298,6 +320,7 @@ def propagate(
     t_final=None,
     stop_alt_m=0.0,
     progress: bool = False,
+    freeze: str = "coefficients",
 ) -> Trajectory:
     """Propagate one vehicle with fixed-step RK4 inside ``jit``.
 
@@ -317,6 +340,8 @@ def propagate(
         stop_alt_m: stop at ground impact when the geodetic altitude falls below this [m];
             ``None`` disables the check.
         progress: show a tqdm progress bar (unbatched runs only).
+        freeze: what a frozen step holds (static): ``"coefficients"`` or ``"loads"`` (see
+            :func:`rk4_step`).
 
     Returns:
         A :class:`Trajectory`.
@@ -325,7 +350,7 @@ def propagate(
         ValueError: for a non-positive or non-finite ``dt``, a bad ``scheme``, ``n_steps``
             not a positive multiple of ``save_every``, or a non-finite initial state.
     """
-    check_settings(dt=dt, n_steps=n_steps, save_every=save_every, scheme=scheme)
+    check_settings(dt=dt, n_steps=n_steps, save_every=save_every, scheme=scheme, freeze=freeze)
     if all(is_concrete(a) for a in jax.tree.leaves(x0)):
         bad = [f for f in ("r_I", "v_B", "att", "omega_B")
                if not np.all(np.isfinite(np.asarray(getattr(x0, f))))]
@@ -340,7 +365,7 @@ def propagate(
         traj = _propagate(
             model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0,
             n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
-            ground_stop=ground_stop, progress=progress,
+            ground_stop=ground_stop, progress=progress, freeze=freeze,
         )
         if progress:
             jax.block_until_ready(traj)

@@ -22,7 +22,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from sixdof_jax import aero as _aero
-from sixdof_jax.core.integrate import SCHEMES
+from sixdof_jax.core.integrate import FREEZES, SCHEMES
 from sixdof_jax.core.state import State, initial_state
 from sixdof_jax.core.vehicle import Vehicle, VehicleError
 from sixdof_jax.env import wind as _wind
@@ -333,7 +333,7 @@ def aero(t: Table):
 def integration(t: Table) -> dict[str, Any]:
     """``[integration]``: step, stop, scheme, attitude, epoch and ground-stop settings."""
     t.allow(["dt_s", "t_final_s", "n_steps", "save_every", "scheme", "attitude", "t0_s",
-             "stop_alt_m", "stop_alt_ft"])
+             "stop_alt_m", "stop_alt_ft", "freeze"])
     dt = t.number("dt_s", required=True, positive=True)
     t0 = t.number("t0_s", default=0.0)
     save_every = t.number("save_every", default=1, integer=True)
@@ -358,6 +358,8 @@ def integration(t: Table) -> dict[str, Any]:
         n_steps = -(-n // save_every) * save_every
     scheme = t.string("scheme", default="frozen", choices=SCHEMES)
     attitude = t.string("attitude", default="quaternion", choices=ATTITUDES)
+    # what a frozen step holds (docs/cfd.md): the paper's coefficients, or FUN3D 6DOF's loads
+    freeze = t.string("freeze", default="coefficients", choices=FREEZES)
     present = [k for k in ("stop_alt_m", "stop_alt_ft") if t.has(k)]
     if len(present) > 1:
         raise t.error(None, "give one of stop_alt_m, stop_alt_ft, not both")
@@ -372,7 +374,7 @@ def integration(t: Table) -> dict[str, Any]:
         else:
             stop = t.number(k, scale=1.0 if k == "stop_alt_m" else FT_M)
     return dict(dt=dt, t0=t0, save_every=save_every, n_steps=int(n_steps), t_final=t_final,
-                scheme=scheme, attitude=attitude, stop_alt_m=stop)
+                scheme=scheme, attitude=attitude, stop_alt_m=stop, freeze=freeze)
 
 
 

@@ -48,6 +48,7 @@ class Case(NamedTuple):
     stop_alt_m: float | None  #: ground-impact height [m], None: no altitude stop
     t0: float = 0.0  #: epoch offset of the start [s]
     path: str | None = None  #: the file it came from
+    freeze: str = "coefficients"  #: what a frozen step holds: "coefficients" | "loads"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -185,7 +186,8 @@ def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
     return Case(name=case_name, description=description, model=model, x0=x0, dt=integ["dt"],
                 n_steps=integ["n_steps"], save_every=integ["save_every"],
                 scheme=integ["scheme"], t_final=integ["t_final"],
-                stop_alt_m=integ["stop_alt_m"], t0=integ["t0"], path=path)
+                stop_alt_m=integ["stop_alt_m"], t0=integ["t0"], path=path,
+                freeze=integ["freeze"])
 
 
 def run_case(case: Case, progress: bool = False) -> Trajectory:
@@ -193,5 +195,5 @@ def run_case(case: Case, progress: bool = False) -> Trajectory:
     return propagate(
         case.model, case.x0, dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
         t0=case.t0, scheme=case.scheme, t_final=case.t_final, stop_alt_m=case.stop_alt_m,
-        progress=progress,
+        progress=progress, freeze=case.freeze,
     )

@@ -1,0 +1,295 @@
+"""The coupled driver: propagator ↔ flow solver with Δt = k·Δt_fs, jets and the startup history.
+
+:func:`propagate_coupled` runs the staggered coupling of docs/design.md section 4 inside one
+``jit``/``lax.scan``: at t_n the flow solver receives the k substep poses between X(t_{n−1})
+and X(t_n) (:mod:`sixdof_jax.cfd.interpolate`) and the k substep plenum ratios (the ramp of
+equation 25, :mod:`sixdof_jax.cfd.jets`), advances its flow to t_n and returns C(t_n); RK4 with
+C(t_n) frozen (``freeze = "coefficients" | "loads"``) plus the jets' own thrust gives
+X(t_{n+1}). Any aero model is the oracle: a :class:`~sixdof_jax.aero.callback.Callback` around
+a numpy backend (the FUN3D backend, :mod:`oracles.fun3d`), or a native model.
+
+What the oracle is sent (``ctx.pose``, a :class:`CoupledPose`; through the callback bridge it
+arrives as ``OracleRequest.pose``, a dict of arrays): the frame chain's pose at t_n (the
+:class:`~sixdof_jax.cfd.frames.CFDPose` fields) and, per substep j = 1..k, ``sub_t_nd`` (k,),
+``sub_T_nd`` (k, 4, 4) grid → O transforms in grid units, ``sub_R_OF``, ``sub_r_g_O_nd``,
+``sub_v_g_O_nd``, ``sub_omega_rel_F_nd``, and the jets' ``jet_p0`` [Pa], ``jet_PR``, ``jet_TR``
+(k, n_jets). ``oracles.fun3d.request.substeps`` reads them on the oracle side.
+
+The first request (step 0) is the flow solver's start: its k substeps all sit at the first
+state (no motion, no ramp). With a startup history (:mod:`sixdof_jax.cfd.startup`) the first
+``n_hist`` steps are forced motion along the history (the oracle is asked, the state is
+prescribed), then the vehicle flies free from X(t0).
+
+For the quintic (C²) interpolation the end acceleration at X(t_n) comes from the equations of
+motion with the previous step's coefficients (C(t_n) is what is being asked for) and is carried
+to the next interval, so both intervals meeting at a knot use the same one.
+
+Stops on an oracle failure or a non-finite state (state held, later samples masked); no ground
+event (use :func:`sixdof_jax.core.integrate.propagate` for that).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from sixdof_jax._pytree import pytree_dataclass, static
+from sixdof_jax.aero.base import STATUS_FAILED, AeroContext, AeroResult
+from sixdof_jax.cfd import jets as _jets
+from sixdof_jax.cfd.frames import CFDPose, cfd_pose, grid_transform_nd, make_reference
+from sixdof_jax.cfd.interpolate import ORDERS, end_accelerations, substep_states
+from sixdof_jax.core.events import COMPLETED, NONFINITE, ORACLE_FAILED
+from sixdof_jax.core.integrate import FREEZES, rk4_step
+from sixdof_jax.core.state import State
+from sixdof_jax.env.airdata import air_data
+
+__all__ = ["Coupling", "CoupledPose", "CoupledTrajectory", "propagate_coupled"]
+
+SUB_FIELDS = ("sub_t_nd", "sub_T_nd", "sub_R_OF", "sub_r_g_O_nd", "sub_v_g_O_nd",
+              "sub_omega_rel_F_nd", "jet_p0", "jet_PR", "jet_TR")
+
+
+class CoupledPose(NamedTuple):
+    """What the flow solver is sent each step (the CFDPose at t_n plus the substeps)."""
+
+    R_OF: jax.Array
+    omega_rel_F: jax.Array
+    r_O: jax.Array
+    r_g_O: jax.Array
+    v_g_O: jax.Array
+    r_O_nd: jax.Array
+    r_g_O_nd: jax.Array
+    v_g_O_nd: jax.Array
+    omega_rel_F_nd: jax.Array
+    t_nd: jax.Array
+    sub_t_nd: jax.Array  #: (k,) nondimensional substep times
+    sub_T_nd: jax.Array  #: (k, 4, 4) grid → O transforms, grid units
+    sub_R_OF: jax.Array  #: (k, 3, 3)
+    sub_r_g_O_nd: jax.Array  #: (k, 3)
+    sub_v_g_O_nd: jax.Array  #: (k, 3)
+    sub_omega_rel_F_nd: jax.Array  #: (k, 3)
+    jet_p0: jax.Array  #: (k, n_jets) plenum total pressure [Pa]
+    jet_PR: jax.Array  #: (k, n_jets) eq 26
+    jet_TR: jax.Array  #: (k, n_jets) eq 27
+
+
+@pytree_dataclass
+class Coupling:
+    """Settings of a coupled run.
+
+    Attributes:
+        ref: the frame chain's :class:`~sixdof_jax.cfd.frames.FrameReference` (``None``:
+            built from the initial state with the CG at the grid origin, L_grid = 1 per
+            reference length, a_ref the initial speed of sound).
+        k: flow-solver substeps per propagator step (Δt = k Δt_fs), static.
+        order: ``"cubic"`` (paper, C¹) or ``"quintic"`` (C²) substep interpolation, static.
+        freeze: ``"coefficients"`` or ``"loads"`` held across the RK4 stages, static.
+        jets: :class:`~sixdof_jax.cfd.jets.Jets` or ``None``.
+        controller: an open-loop :class:`~sixdof_jax.cfd.jets.Schedule` (a pytree), or
+        control_fn: a pure JAX function ``(t, x) -> (p0_cmd [Pa], T0_cmd [K])`` of the state
+            (closed loop; static, hashed by identity). One of them is needed with jets.
+        p0_init_Pa: (n_jets,) initial plenum pressures, or ``None`` (ambient).
+    """
+
+    ref: Any = None
+    k: int = static(1)
+    order: str = static("cubic")
+    freeze: str = static("coefficients")
+    jets: Any = None
+    controller: Any = None
+    p0_init_Pa: Any = None
+    control_fn: Any = static(None)
+
+
+@pytree_dataclass
+class CoupledTrajectory:
+    """Result of :func:`propagate_coupled`: one sample per oracle request (leading axis N).
+
+    Attributes:
+        t, x: time [s] and state of each request (forced history first, then free flight).
+        C: (N, 6) the oracle's coefficients at each request; status: (N,) its status.
+        forced: (N,) True for the startup history's forced-motion steps.
+        valid: (N,) False after the run stopped.
+        p0: (N, k, n_jets) plenum pressures at the substeps; PR, TR: eqs 26–27 there.
+        T_nd: (N, k, 4, 4) the substep transforms sent.
+        F_jet_B, M_jet_B: (N, 3) the jets' own load used for the step from t_n [N, N m].
+        x_end: state after the last step; event: int32 (``COMPLETED``, ``ORACLE_FAILED``,
+            ``NONFINITE``).
+    """
+
+    t: jax.Array
+    x: State
+    C: jax.Array
+    status: jax.Array
+    forced: jax.Array
+    valid: jax.Array
+    p0: jax.Array
+    PR: jax.Array
+    TR: jax.Array
+    T_nd: jax.Array
+    F_jet_B: jax.Array
+    M_jet_B: jax.Array
+    x_end: State
+    event: jax.Array
+
+
+@pytree_dataclass
+class _Held:
+    """An aero model that returns a fixed result (the coefficients of this step)."""
+
+    res: AeroResult
+
+    def __call__(self, fc, ctx):
+        return self.res
+
+
+def _where(c, a, b):
+    return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
+
+
+def _all_finite(x):
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "n_hist"))
+def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
+    cp = coupling
+    k, jets = cp.k, cp.jets
+    nj = 0 if jets is None else jets.n
+    dt = jnp.asarray(dt, float)
+    t_start = t0 - n_hist * dt
+    first = x0 if n_hist == 0 else jax.tree.map(lambda a: a[0], hist_x)
+    # the prescribed state at index n + 1 of each forced step: hist[1:], then x0 (also the
+    # unused filler of the free steps)
+    fill = jax.tree.map(lambda a: jnp.broadcast_to(a, (n_steps + 1,) + a.shape), x0)
+    forced_next = fill if n_hist == 0 else jax.tree.map(
+        lambda h, f: jnp.concatenate([h[1:], f]), hist_x, fill)
+    forced_next = jax.tree.map(lambda a: a[: n_hist + n_steps], forced_next)
+
+    def air(x, t):
+        return air_data(model, x, t, model.rates)
+
+    a0 = air(first, t_start).air
+    p0_init = (jnp.zeros(0) if jets is None else
+               (jnp.broadcast_to(a0.p, (nj,)) if cp.p0_init_Pa is None
+                else jnp.asarray(cp.p0_init_Pa, float)))
+    zero3 = jnp.zeros(3)
+    acc0 = end_accelerations(model, first, t_start, jnp.zeros(6))
+
+    def body(carry, xs_in):
+        x_prev, x, t, n, acc_a, p0, C_prev, extra_prev, done, event = carry
+        x_forced = xs_in
+        started = n > 0
+        # -- substeps between X(t_{n-1}) and X(t_n); the start: all at X(t_0), no ramp
+        acc_b = end_accelerations(model, x, t, C_prev, extra_prev)
+        kw = dict(order=cp.order, acc_a=acc_a, acc_b=acc_b) if cp.order == "quintic" else {}
+        sub = substep_states(_where(started, x_prev, x), x, dt, k, **kw)
+        sub = _where(started, sub, jax.tree.map(lambda a: jnp.broadcast_to(a, (k,) + a.shape), x))
+        t_sub = t - dt + dt * jnp.arange(1, k + 1) / k
+        t_sub = jnp.where(started, t_sub, t)
+        poses = jax.vmap(lambda xs, ts: cfd_pose(model.planet, xs, ts, cp.ref))(sub, t_sub)
+        T_nd = jax.vmap(grid_transform_nd)(poses)
+        # -- the plenum ramp (eq 25) per substep, ratios (26)-(27)
+        dt_fs = jnp.where(started, dt / k, 0.0)
+
+        def ramp(p, j):
+            xs_j = jax.tree.map(lambda a: a[j], sub)
+            air_j = air(xs_j, t_sub[j]).air
+            if jets is None:
+                return p, (p, p, p)
+            ctrl = cp.controller if cp.controller is not None else cp.control_fn
+            p_cmd, T_cmd = _jets.commands(jets, ctrl, t_sub[j], xs_j, air_j.p)
+            p = _jets.plenum_ramp(jets, p, p_cmd, dt_fs)
+            PR, TR = _jets.ratios(p, T_cmd, air_j.p, air_j.T)
+            return p, (p, PR, TR)
+
+        p0_new, (p_sub, PR, TR) = jax.lax.scan(ramp, p0, jnp.arange(k))
+        pose_n = cfd_pose(model.planet, x, t, cp.ref)
+        ctx_pose = CoupledPose(*pose_n, sub_t_nd=poses.t_nd, sub_T_nd=T_nd, sub_R_OF=poses.R_OF,
+                               sub_r_g_O_nd=poses.r_g_O_nd, sub_v_g_O_nd=poses.v_g_O_nd,
+                               sub_omega_rel_F_nd=poses.omega_rel_F_nd,
+                               jet_p0=p_sub, jet_PR=PR, jet_TR=TR)
+        ad = air(x, t)
+        res = model.aero(ad.fc, AeroContext(t=t, step=n, dt=dt, pose=ctx_pose))
+        # -- the jets' own load, held over the step
+        if jets is None:
+            extra = (zero3, zero3)
+        else:
+            extra = _jets.jet_loads(jets, p0_new, ad.air.p)
+        held = dataclasses.replace(model, aero=_Held(res))
+        x_rk, _ = rk4_step(held, x, t, dt, freeze=cp.freeze, extra_B=extra)
+        forced = n + 1 <= n_hist
+        x1 = _where(forced, x_forced, x_rk)
+        failed = res.status == STATUS_FAILED
+        bad = ~_all_finite(x1)
+        stop = ~done & (failed | bad)
+        new_event = jnp.where(failed, ORACLE_FAILED, NONFINITE)
+        go = ~done & ~stop
+        out = (t, x, res.C, res.status, n < n_hist, ~done, p_sub, PR, TR, T_nd, extra[0],
+               extra[1])
+        carry = (_where(go, x, x_prev), _where(go, x1, x), jnp.where(go, t + dt, t),
+                 n + go.astype(jnp.int32), _where(go, acc_b, acc_a), jnp.where(go, p0_new, p0),
+                 jnp.where(go, res.C, C_prev), _where(go, extra, extra_prev), done | stop,
+                 jnp.where(stop, new_event, event).astype(jnp.int32))
+        return carry, out
+
+    carry0 = (first, first, jnp.asarray(t_start, float), jnp.int32(0), acc0, p0_init,
+              jnp.zeros(6), (zero3, zero3), jnp.asarray(False), jnp.int32(COMPLETED))
+    carry, out = jax.lax.scan(body, carry0, forced_next)
+    t, x, C, st, forced, valid, p_sub, PR, TR, T_nd, Fj, Mj = out
+    return CoupledTrajectory(t=t, x=x, C=C, status=st, forced=forced, valid=valid, p0=p_sub,
+                             PR=PR, TR=TR, T_nd=T_nd, F_jet_B=Fj, M_jet_B=Mj, x_end=carry[1],
+                             event=carry[9])
+
+
+def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: Coupling,
+                      history=None) -> CoupledTrajectory:
+    """Propagate with a (stateful) flow-solver oracle, substeps, jets and a startup history.
+
+    Arguments:
+        model: the :class:`~sixdof_jax.core.model.Model`; ``model.aero`` is the oracle.
+        x0: the state at ``t0`` (quaternion attitude).
+        dt: propagator step Δt [s] (the flow solver steps Δt/k).
+        n_steps: free-flight steps (static).
+        t0: time of ``x0`` [s].
+        coupling: a :class:`Coupling`.
+        history: ``None`` (cold start: the flow solver starts at X(t0)) or the states of a
+            startup history (:func:`sixdof_jax.cfd.startup.history`), a State with a leading
+            (n_hist,) axis at ``t0 − n_hist Δt … t0 − Δt``.
+
+    Returns:
+        A :class:`CoupledTrajectory` with ``n_hist + n_steps`` samples.
+
+    Raises:
+        ValueError: a bad order, freeze, k, step count, or jets without a controller.
+    """
+    cp = coupling
+    if cp.order not in ORDERS:
+        raise ValueError(f"coupling.order={cp.order!r} is not one of {ORDERS}")
+    if cp.freeze not in FREEZES:
+        raise ValueError(f"coupling.freeze={cp.freeze!r} is not one of {FREEZES}")
+    if not (isinstance(cp.k, int) and cp.k >= 1):
+        raise ValueError(f"coupling.k must be a positive int (substeps per step), got {cp.k!r}")
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
+    if cp.jets is not None and (cp.controller is None) == (cp.control_fn is None):
+        raise ValueError("coupling.jets needs exactly one of controller (a jets.Schedule) and "
+                         "control_fn (a function (t, x) -> (p0_cmd, T0_cmd))")
+    if not x0.uses_quaternion:
+        raise ValueError("propagate_coupled needs a quaternion state (attitude = 'quaternion')")
+    if cp.ref is None:
+        a = air_data(model, x0, t0, model.rates).fc.a
+        cp = dataclasses.replace(cp, ref=make_reference(
+            model.planet, x0, t0, r_cg_F=jnp.zeros(3), L_grid=1.0, L_ref=model.vehicle.L_m,
+            a_ref=a))
+    n_hist = 0 if history is None else int(history.r_I.shape[0])
+    return _run(model, x0, dt, jnp.asarray(t0, float), cp, history, n_steps=n_steps,
+                n_hist=n_hist)
+
+
+# CoupledPose starts with CFDPose's fields, in its order (built as CoupledPose(*pose, ...))
+assert CoupledPose._fields[: len(CFDPose._fields)] == CFDPose._fields
