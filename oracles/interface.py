@@ -53,8 +53,17 @@ class OracleRequest(NamedTuple):
     ``pose`` is present when the propagator runs the CFD frame chain
     (:func:`sixdof_jax.cfd.frames.cfd_pose`): a dict of arrays ``R_OF`` (3, 3), ``omega_rel_F``,
     ``r_O``, ``r_g_O``, ``v_g_O`` (dimensional, SI) and their nondimensional ``*_nd``
-    versions plus ``t_nd``. ``jets`` holds the plenum ratios ``PR``, ``TR`` (one entry per
-    jet) when the vehicle has jets.
+    versions plus ``t_nd``. ``jets`` holds the plenum ratios ``PR``, ``TR`` (eqs 26–27: the
+    plenum total pressure and the total temperature over the freestream static values, arrays
+    of shape (n_jets,) or (k, n_jets), one row per flow-solver substep) when the vehicle has jets.
+
+    For Δt = k·Δt_fs, ``substeps`` holds the k substep poses: ``T_nd`` (k, 4, 4) grid → O
+    homogeneous transforms in grid units (FUN3D's ``input_rigid_transform`` form) and
+    ``t_nd`` (k,). The coupled driver (``sixdof_jax/cfd/coupled.py``) sends the same data
+    inside ``pose`` as ``sub_T_nd``, ``sub_t_nd``, ``jet_PR``, ``jet_TR`` (and more
+    ``sub_*``/``jet_*`` keys), because the callback bridge forwards only ``pose``;
+    ``oracles/fun3d/request.py`` reads either form. Both fields are optional (default None),
+    so older oracles and requests are unaffected.
     """
 
     t: float  #: time [s]
@@ -63,6 +72,7 @@ class OracleRequest(NamedTuple):
     fc: FlightCondition
     pose: Optional[dict] = None
     jets: Optional[dict] = None
+    substeps: Optional[dict] = None
 
 
 class OracleReply(NamedTuple):
