@@ -68,3 +68,12 @@ __all__ = [
     # case files
     "load_case", "run_case", "parse_case", "list_cases", "Case", "CaseError",
 ]
+
+# CFD in the loop: coupled driver (substeps, jets, startup history), jets, jet interaction
+from sixdof_jax.aero.jet_interaction import JetInteraction  # noqa: E402
+from sixdof_jax.cfd.coupled import Coupling, propagate_coupled  # noqa: E402
+from sixdof_jax.cfd.jets import Jets, Schedule  # noqa: E402
+from sixdof_jax.cfd.startup import history as startup_history  # noqa: E402
+
+__all__ += ["propagate_coupled", "Coupling", "Jets", "Schedule", "JetInteraction",
+            "startup_history"]

@@ -185,8 +185,11 @@ def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
         x_forced = xs_in
         started = n > 0
         # -- substeps between X(t_{n-1}) and X(t_n); the start: all at X(t_0), no ramp
-        acc_b = end_accelerations(model, x, t, C_prev, extra_prev)
-        kw = dict(order=cp.order, acc_a=acc_a, acc_b=acc_b) if cp.order == "quintic" else {}
+        if cp.order == "quintic":
+            acc_b = end_accelerations(model, x, t, C_prev, extra_prev)
+            kw = dict(order=cp.order, acc_a=acc_a, acc_b=acc_b)
+        else:
+            kw = {}
         sub = substep_states(_where(started, x_prev, x), x, dt, k, **kw)
         sub = _where(started, sub, jax.tree.map(lambda a: jnp.broadcast_to(a, (k,) + a.shape), x))
         t_sub = t - dt + dt * jnp.arange(1, k + 1) / k
@@ -222,6 +225,12 @@ def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
             extra = _jets.jet_loads(jets, p0_new, ad.air.p)
         held = dataclasses.replace(model, aero=_Held(res))
         x_rk, _ = rk4_step(held, x, t, dt, freeze=cp.freeze, extra_B=extra)
+        # the acceleration at X(t_n) that starts the next interval: the one this interval
+        # ended with (C² across the knot); at the start, with the coefficients just returned
+        if cp.order == "quintic":
+            acc_next = _where(started, acc_b, end_accelerations(model, x, t, res.C, extra))
+        else:
+            acc_next = acc_a
         forced = n + 1 <= n_hist
         x1 = _where(forced, x_forced, x_rk)
         failed = res.status == STATUS_FAILED
@@ -232,7 +241,7 @@ def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
         out = (t, x, res.C, res.status, n < n_hist, ~done, p_sub, PR, TR, T_nd, extra[0],
                extra[1])
         carry = (_where(go, x, x_prev), _where(go, x1, x), jnp.where(go, t + dt, t),
-                 n + go.astype(jnp.int32), _where(go, acc_b, acc_a), jnp.where(go, p0_new, p0),
+                 n + go.astype(jnp.int32), _where(go, acc_next, acc_a), jnp.where(go, p0_new, p0),
                  jnp.where(go, res.C, C_prev), _where(go, extra, extra_prev), done | stop,
                  jnp.where(stop, new_event, event).astype(jnp.int32))
         return carry, out

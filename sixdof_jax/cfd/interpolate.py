@@ -24,7 +24,10 @@ The cubic pair is C¹ across knots (value and first derivative of position and a
 the second derivative jumps). The quintic pair is C² when both intervals that meet at a knot use
 the same end acceleration there, which the coupled driver (:mod:`sixdof_jax.cfd.coupled`)
 guarantees by carrying it from one step to the next. ``tests/cfd/test_interpolate.py`` measures
-both and the convergence orders (cubic: error O(Δt⁴), quintic: O(Δt⁶)).
+both, and the convergence orders against a fine-step propagation: position O(Δt⁴) (cubic) and
+O(Δt⁶) (quintic); attitude O(Δt³) for both curves when the rate vector turns (the product of
+exponentials leaves Baker–Campbell–Hausdorff commutator terms of O(Δt³) that no end condition
+removes; the quintic's constant is smaller), exact for a constant spin.
 
 Velocities at a substep are the curve's own derivatives (``v_I = r'(u)/Δt``,
 ``ω_B = 2 vec(q⁻¹ q'(u))/Δt``), so the pose sent to the CFD is consistent with the path.
@@ -78,7 +81,7 @@ def hermite3(pa, pb, da, db, u):
 
 
 def hermite5(pa, pb, da, db, dda, ddb, u):
-    """Quintic Hermite on u ∈ [0, 1]: values, first (``Δt ṗ``) and second (``Δt² p̈``) u-derivatives."""
+    """Quintic Hermite on u ∈ [0, 1]: values, first (``Δt ṗ``), second (``Δt² p̈``) u-derivatives."""
     u2, u3, u4, u5 = u**2, u**3, u**4, u**5
     h0 = 1 - 10 * u3 + 15 * u4 - 6 * u5
     h1 = u - 6 * u3 + 8 * u4 - 3 * u5

@@ -113,7 +113,7 @@ class Schedule:
 
 
 def commands(jets: Jets, controller: Any, t, x, p_inf):
-    """``(p0_cmd, T0_cmd)`` (n,) each, from a :class:`Schedule` or a callable ``controller(t, x)``."""
+    """``(p0_cmd, T0_cmd)`` (n,) each, from a :class:`Schedule` or a function ``controller(t, x)``."""
     if isinstance(controller, Schedule):
         p_cmd = jnp.maximum(controller.level(t) * jets.p0_ref_Pa, p_inf)
         return p_cmd, jets.T0_ref_K

@@ -165,13 +165,17 @@ def test_substep_poses_are_the_frame_chain_of_the_substep_states(truth):
     np.testing.assert_allclose(T[-1], grid_transform_nd(p_end), rtol=0, atol=1e-9)
 
 
+@partial(jax.jit, static_argnames="quintic")
+def _interior(xa, xb, H, acc_a, acc_b, quintic):
+    us = jnp.arange(1, N_FINE) / N_FINE
+    out = jax.vmap(lambda u: _curve_derivs(xa, xb, H, u, acc_a, acc_b, quintic))(us)
+    return out[0], out[3]
+
+
 def _errors(H, quintic):
     xs = _fine(H / N_FINE)
     xa, xb = _take(xs, 0), _take(xs, N_FINE)
-    acc_a, acc_b = _acc(xa, 0.0), _acc(xb, H)
-    us = jnp.arange(1, N_FINE) / N_FINE
-    f = jax.vmap(lambda u: _curve_derivs(xa, xb, H, u, acc_a, acc_b, quintic))
-    r, _, _, q, _, _ = f(us)
+    r, q = _interior(xa, xb, H, _acc(xa, 0.0), _acc(xb, H), quintic)
     true = _take(xs, slice(1, N_FINE))
     return (float(np.max(np.linalg.norm(r - true.r_I, axis=1))),
             float(np.max(_angle_small(q, true.att))))
@@ -185,10 +189,21 @@ def _angle_small(qa, qb):
 
 
 @pytest.mark.slow
-def test_interpolation_converges_at_the_hermite_orders():
+def test_interpolation_converges_at_the_orders_theory_gives():
+    """Position: cubic Hermite O(Δt⁴), quintic O(Δt⁶). Attitude: O(Δt³) for both curves.
+
+    Why 3 for the attitude: the cumulative curve is a product of exponentials
+    ``exp(v_1 β̃_1) exp(v_2 β̃_2) …`` with ``|v_i| = O(Δt)``. Where the rate keeps its direction
+    the factors commute and the curve is the polynomial ``exp(Σ v_i β̃_i)`` (exact for a constant
+    spin, test above); where it turns, the Baker–Campbell–Hausdorff commutators
+    ``½ β̃_i β̃_j [v_i, v_j]`` are O(Δt · Δt²) (``v_j − v_i = O(Δt²)``) with a profile in u that
+    the end conditions (value, rate, and for the quintic also rate derivative) do not remove, so
+    the error is O(Δt³) for the cubic and the quintic alike; the quintic's constant is smaller.
+    (The ANF here rolls at 60 rad/s while pitching: the rate turns.)
+    """
     Hs = np.array([4e-3, 2e-3, 1e-3])
     out = {}
-    for name, quintic, expect in (("cubic", False, 4.0), ("quintic", True, 6.0)):
+    for name, quintic, expect in (("cubic", False, (4.0, 3.0)), ("quintic", True, (6.0, 3.0))):
         e = np.array([_errors(H, quintic) for H in Hs])
         slopes = [np.polyfit(np.log(Hs), np.log(e[:, i]), 1)[0] for i in range(2)]
         out[name] = (e, slopes, expect)
@@ -196,9 +211,12 @@ def test_interpolation_converges_at_the_hermite_orders():
     for name, (e, slopes, expect) in out.items():
         for H, (er, ea) in zip(Hs, e):
             print(f"{name:8} H = {H:.0e} s  |dr| = {er:.3e} m  angle = {ea:.3e} rad")
-        print(f"{name:8} fitted order: position {slopes[0]:.2f}, attitude {slopes[1]:.2f} "
-              f"(theory {expect:.0f})")
-        assert abs(slopes[0] - expect) < 0.35 and abs(slopes[1] - expect) < 0.35
+        print(f"{name:8} fitted order: position {slopes[0]:.2f} (theory {expect[0]:.0f}), "
+              f"attitude {slopes[1]:.2f} (theory {expect[1]:.0f})")
+    for name, (e, slopes, expect) in out.items():
+        assert abs(slopes[0] - expect[0]) < 0.35 and abs(slopes[1] - expect[1]) < 0.35
+    # the quintic is the more accurate at every step size
+    assert np.all(out["quintic"][0] < out["cubic"][0])
 
 
 def test_bad_input_is_named():

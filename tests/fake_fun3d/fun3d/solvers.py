@@ -104,7 +104,8 @@ class Flow:
         Rrel = R0.T @ R
         w_F = 0.5 * np.array([Rrel[2, 1] - Rrel[1, 2], Rrel[0, 2] - Rrel[2, 0],
                               Rrel[1, 0] - Rrel[0, 1]]) / self.dt
-        u_B = R_FB @ (R.T @ (np.array([self.mach, 0.0, 0.0]) - v_cg))
+        # the body's velocity relative to the air, body axes (the air moves at +M along x_O)
+        u_B = R_FB @ (R.T @ (v_cg - np.array([self.mach, 0.0, 0.0])))
         V = float(np.linalg.norm(u_B))
         w_B = R_FB @ w_F
         from oracles.interface import FlightCondition
