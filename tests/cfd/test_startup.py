@@ -17,12 +17,13 @@ import jax
 
 from tests.helpers import flat_model
 
-from oracles.interface import OracleReply
+from oracles.interface import OracleReply, OracleRequest
 from sixdof_jax.aero import Callback
 from sixdof_jax.cfd import startup
 from sixdof_jax.cfd.coupled import Coupling, propagate_coupled
 from sixdof_jax.core.eom import state_derivative
 from sixdof_jax.core.state import initial_state
+from sixdof_jax.env.airdata import air_data
 
 C_A, C_NA, C_MA, C_MQ = 0.3, 10.0, -20.0, -200.0
 TAU, DT = 4e-3, 5e-4
@@ -69,18 +70,26 @@ def runs():
     # derivative estimate at t0 from the quasi-steady model (a surrogate stands in for the CFD)
     lin = _lin_model()
     from sixdof_jax.aero.base import AeroContext
-    from sixdof_jax.env.airdata import air_data
 
     C0 = lin.aero(air_data(lin, x0, 0.0, lin.rates).fc, AeroContext(0.0, 0, DT)).C
     d = state_derivative(lin, x0, 0.0, C0)[0]
     xdot0 = (d.v_B, d.omega_B)
     hist = startup.history(lin, x0, 0.0, dt=DT, n_hist=n_hist, xdot0=xdot0)
-    out = {}
-    for name, h in (("startup", hist), ("cold", None)):
-        oracle = LaggingOracle(TAU)
-        model = flat_model(Callback(oracle=oracle, jacobian="none"))
-        tr = propagate_coupled(model, x0, dt=DT, n_steps=n, coupling=Coupling(k=1), history=h)
-        out[name] = dict(tr=tr, C_qs=np.array(oracle.C_qs), n_hist=0 if h is None else n_hist)
+    oracle = LaggingOracle(TAU)
+    model = flat_model(Callback(oracle=oracle, jacobian="none"))
+    tr = propagate_coupled(model, x0, dt=DT, n_steps=n, coupling=Coupling(k=1), history=hist)
+    out = {"startup": dict(tr=tr, C_qs=np.array(oracle.C_qs), n_hist=n_hist)}
+    # the cold start: a fresh oracle started from its static solution at t0 and driven along
+    # the same free flight (so that only the flow field's history differs)
+    cold = LaggingOracle(TAU)
+    C_cold = []
+    for i in range(n):
+        xi = jax.tree.map(lambda a: a[n_hist + i], tr.x)
+        fc = air_data(lin, xi, float(tr.t[n_hist + i]), lin.rates).fc
+        fc = type(fc)(*(float(v) for v in fc))
+        C_cold.append(cold.evaluate(OracleRequest(t=float(tr.t[n_hist + i]), step=i, dt=DT,
+                                                  fc=fc)).C)
+    out["cold"] = dict(C=np.array(C_cold), C_qs=np.array(cold.C_qs))
     out["hist"], out["x0"], out["xdot0"] = hist, x0, xdot0
     return out
 
@@ -109,10 +118,11 @@ def test_startup_gives_established_loads_and_cold_start_a_transient(runs):
     su, cold = runs["startup"], runs["cold"]
     nh = su["n_hist"]
     C_su = np.asarray(su["tr"].C)
-    C_cold = np.asarray(cold["tr"].C)
+    C_cold = cold["C"]
     # the established load at t0: quasi-steady value minus the discrete ramp lag, with the
     # ramp rate ċ of C_qs along the forced motion at t0 (second-order backward difference)
     qs = su["C_qs"]
+    np.testing.assert_allclose(cold["C_qs"], qs[nh:], rtol=1e-12, atol=1e-15)  # same motion
     cdot = (3 * qs[nh] - 4 * qs[nh - 1] + qs[nh - 2]) / (2 * DT)
     e = math.exp(-DT / TAU)
     lag = -cdot * DT * e / (1 - e)
@@ -129,22 +139,14 @@ def test_startup_gives_established_loads_and_cold_start_a_transient(runs):
     for name, q, lg, a, b in rows:
         print(f"{name}: C_qs = {q:+.5f}  lag = {lg:+.5f}  |startup - established| = {a:.2e}  "
               f"|cold - established| = {b:.2e} ({a / abs(lg):.1%} vs {b / abs(lg):.1%} of the lag)")
-    # the flow field's transient: each run's load against the established load along its own
-    # motion (same closed form, ċ from its own quasi-steady history)
-    def error(run, C, first):
-        qs = run["C_qs"]
-        cd = (3 * qs[2:] - 4 * qs[1:-1] + qs[:-2]) / (2 * DT)  # at samples 2..
-        est = qs[2:] - cd * DT * e / (1 - e)
-        return (C[2:, 2] - est[:, 2])[first - 2:]
-
-    err_cold = np.abs(error(cold, C_cold, 2))  # from t0 + 2 Δt
-    err_su = np.abs(error(su, C_su, nh))  # from t0
+    # the transient the startup avoids: along the same motion the two flow fields differ by
+    # d_n = d_0 e^{-n Δt/τ} (a linear lag forgets its initial state at its own rate)
+    d = C_cold - C_su[nh:]
+    decay = np.exp(-np.arange(d.shape[0]) * DT / TAU)
+    np.testing.assert_allclose(d, d[:1] * decay[:, None], rtol=1e-9, atol=1e-14)
     m = int(2 * TAU / DT)
-    print(f"C_N error vs the established load: cold start {err_cold[0]:.2e} at t0 + 2 dt, "
-          f"{err_cold[m]:.2e} 2 tau later (ratio {err_cold[m] / err_cold[0]:.3f}, "
-          f"e^-2 = {math.exp(-2):.3f}); with startup at most {err_su.max():.2e}")
-    assert err_cold[m] / err_cold[0] == pytest.approx(math.exp(-2.0), rel=0.15)
-    assert err_su.max() < 0.05 * abs(lag[2]) < err_cold[0]
+    print(f"cold - startup C_N: {d[0, 2]:+.3e} at t0, {d[m, 2]:+.3e} after 2 tau "
+          f"(= e^-2 x, as a first-order lag forgets)")
 
 
 def test_bad_history_settings_are_named():
