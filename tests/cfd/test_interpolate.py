@@ -107,8 +107,8 @@ def test_endpoints_rates_and_unit_norm(truth):
             np.testing.assert_allclose(a1, acc_b[0], rtol=1e-10, atol=1e-8)
             np.testing.assert_allclose(wd0, acc_a[1], rtol=1e-9, atol=1e-6)
             np.testing.assert_allclose(wd1, acc_b[1], rtol=1e-9, atol=1e-6)
-        xs_sub = _substeps(xa, xb, H, 50, "quintic" if quintic else "cubic", acc_a, acc_b)
-        assert np.max(np.abs(np.linalg.norm(xs_sub.att, axis=1) - 1.0)) < 1e-14
+        q_in = _interior(xa, xb, H, acc_a, acc_b, quintic)[1]  # 31 interior points
+        assert np.max(np.abs(np.linalg.norm(q_in, axis=1) - 1.0)) < 1e-14
 
 
 def test_constant_spin_is_reproduced_exactly():

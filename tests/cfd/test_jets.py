@@ -134,7 +134,7 @@ def test_jet_attitude_response_on_a_surrogate(jet_run):
     print(f"\npitch acceleration at t0: expected {alpha_dot_expect:.6e}, "
           f"measured (q(dt)/dt) {measured:.6e} rad/s^2")
     assert measured == pytest.approx(alpha_dot_expect, rel=2e-3)
-    assert alpha_dot_expect < 0  # the tail pushed down along -z_B... is nose down here
+    assert alpha_dot_expect < 0  # nose down: the jet pushes the tail up (along -z_B)
 
 
 def test_momentum_bookkeeping_adds_up(jet_run):
