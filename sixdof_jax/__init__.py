@@ -72,6 +72,15 @@ __all__ = [
 # the oracle over a socket (docs/wire.md)
 from sixdof_jax.aero.callback import OracleError, oracle_errors  # noqa: E402
 from sixdof_jax.aero.remote import RemoteOracle  # noqa: E402
-from sixdof_jax.cfd.coupled import run_coupled  # noqa: E402
+from sixdof_jax.cfd.runlog import run_coupled  # noqa: E402
 
 __all__ += ["oracle_errors", "OracleError", "RemoteOracle", "run_coupled"]
+
+# CFD in the loop: coupled driver (substeps, jets, startup history), jets, jet interaction
+from sixdof_jax.aero.jet_interaction import JetInteraction  # noqa: E402
+from sixdof_jax.cfd.coupled import Coupling, propagate_coupled  # noqa: E402
+from sixdof_jax.cfd.jets import Jets, Schedule  # noqa: E402
+from sixdof_jax.cfd.startup import history as startup_history  # noqa: E402
+
+__all__ += ["propagate_coupled", "Coupling", "Jets", "Schedule", "JetInteraction",
+            "startup_history"]

@@ -6,7 +6,7 @@
 
 Its ``stateless`` flag is the server's: a stateful backend (CFD) answers each step once and the
 propagator must use the frozen scheme. ``step_offset`` is added to every step index: the coupled
-driver (:mod:`sixdof_jax.cfd.coupled`) runs ``propagate`` in chunks whose steps count from 0.
+driver (:mod:`sixdof_jax.cfd.runlog`) runs ``propagate`` in chunks whose steps count from 0.
 """
 
 from __future__ import annotations

@@ -1,281 +1,304 @@
-"""A coupled run against a stateful oracle: a durable step log, oracle checkpoints, resume.
+"""The coupled driver: propagator ↔ flow solver with Δt = k·Δt_fs, jets and the startup history.
 
-:func:`run_coupled` drives :func:`~sixdof_jax.core.integrate.propagate` in chunks of
-``chunk_steps`` steps from Python: each chunk starts at the last accepted state and time, with the
-oracle's ``step_offset`` set to the global step index, so the oracle sees the same step indices
-as one uninterrupted run and the arithmetic is the same (``t`` is carried, not recomputed). After
-each chunk every accepted step is appended to ``RUN/steps.jsonl`` (one JSON object per line:
-``step``, ``t``, the state leaves ``r_I``, ``v_B``, ``att``, ``omega_B``, the coefficients ``C``
-at that state, ``aero_status`` and the oracle's ``diagnostics``), flushed and fsync'd; every
-``checkpoint_every`` steps the oracle checkpoints (``RUN/checkpoints.jsonl`` records it).
+:func:`propagate_coupled` runs the staggered coupling of docs/design.md section 4 inside one
+``jit``/``lax.scan``: at t_n the flow solver receives the k substep poses between X(t_{n−1})
+and X(t_n) (:mod:`sixdof_jax.cfd.interpolate`) and the k substep plenum ratios (the ramp of
+equation 25, :mod:`sixdof_jax.cfd.jets`), advances its flow to t_n and returns C(t_n); RK4 with
+C(t_n) frozen (``freeze = "coefficients" | "loads"``) plus the jets' own thrust gives
+X(t_{n+1}). Any aero model is the oracle: a :class:`~sixdof_jax.aero.callback.Callback` around
+a numpy backend (the FUN3D backend, :mod:`oracles.fun3d`), or a native model.
 
-After a crash, ``run_coupled(..., resume=True)`` (``sixdof run CASE --resume RUN``) restores the
-oracle from its last checkpoint c, replays steps c+1 .. n_last against the log (the replayed
-states are compared with the logged ones; their largest difference is reported) and continues.
-At most the step in progress at the crash is lost. Settings are in ``RUN/run.json``.
+What the oracle is sent (``ctx.pose``, a :class:`CoupledPose`; through the callback bridge it
+arrives as ``OracleRequest.pose``, a dict of arrays): the frame chain's pose at t_n (the
+:class:`~sixdof_jax.cfd.frames.CFDPose` fields) and, per substep j = 1..k, ``sub_t_nd`` (k,),
+``sub_T_nd`` (k, 4, 4) grid → O transforms in grid units, ``sub_R_OF``, ``sub_r_g_O_nd``,
+``sub_v_g_O_nd``, ``sub_omega_rel_F_nd``, and the jets' ``jet_p0`` [Pa], ``jet_PR``, ``jet_TR``
+(k, n_jets). ``oracles.fun3d.request.substeps`` reads them on the oracle side.
+
+The first request (step 0) is the flow solver's start: its k substeps all sit at the first
+state (no motion, no ramp). With a startup history (:mod:`sixdof_jax.cfd.startup`) the first
+``n_hist`` steps are forced motion along the history (the oracle is asked, the state is
+prescribed), then the vehicle flies free from X(t0).
+
+For the quintic (C²) interpolation the end acceleration at X(t_n) comes from the equations of
+motion with the previous step's coefficients (C(t_n) is what is being asked for) and is carried
+to the next interval, so both intervals meeting at a knot use the same one.
+
+Stops on an oracle failure or a non-finite state (state held, later samples masked); no ground
+event (use :func:`sixdof_jax.core.integrate.propagate` for that).
 """
 
 from __future__ import annotations
 
-import json
-import math
-import os
-from pathlib import Path
-from typing import NamedTuple
+import dataclasses
+import functools
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from sixdof_jax.aero.base import STATUS_FAILED
-from sixdof_jax.aero.callback import OracleError, clear_oracle_errors, oracle_errors
-from sixdof_jax.aero.tree import callbacks
-from sixdof_jax.core.events import COMPLETED, EVENTS, FINAL_TIME, GROUND_IMPACT, ORACLE_FAILED
-from sixdof_jax.core.integrate import Trajectory, propagate
+from sixdof_jax._pytree import pytree_dataclass, static
+from sixdof_jax.aero.base import STATUS_FAILED, AeroContext, AeroResult
+from sixdof_jax.cfd import jets as _jets
+from sixdof_jax.cfd.frames import CFDPose, cfd_pose, grid_transform_nd, make_reference
+from sixdof_jax.cfd.interpolate import ORDERS, end_accelerations, substep_states
+from sixdof_jax.core.events import COMPLETED, NONFINITE, ORACLE_FAILED
+from sixdof_jax.core.integrate import FREEZES, rk4_step
 from sixdof_jax.core.state import State
+from sixdof_jax.env.airdata import air_data
 
-__all__ = ["CoupledResult", "run_coupled", "read_log", "RUN_FILE", "STEPS_FILE",
-           "CHECKPOINTS_FILE"]
+__all__ = ["Coupling", "CoupledPose", "CoupledTrajectory", "propagate_coupled"]
 
-RUN_FILE, STEPS_FILE, CHECKPOINTS_FILE = "run.json", "steps.jsonl", "checkpoints.jsonl"
-_LEAVES = ("r_I", "v_B", "att", "omega_B")
-_SETTINGS = ("dt", "n_steps", "chunk_steps", "checkpoint_every", "t0", "scheme", "t_final",
-             "stop_alt_m")
+SUB_FIELDS = ("sub_t_nd", "sub_T_nd", "sub_R_OF", "sub_r_g_O_nd", "sub_v_g_O_nd",
+              "sub_omega_rel_F_nd", "jet_p0", "jet_PR", "jet_TR")
 
 
-class CoupledResult(NamedTuple):
-    """What :func:`run_coupled` returns."""
+class CoupledPose(NamedTuple):
+    """What the flow solver is sent each step (the CFDPose at t_n plus the substeps)."""
 
-    trajectory: Trajectory  #: every logged step (the resumed run's too), as ``propagate`` gives
-    event: str  #: the event that ended the run
-    errors: list  #: :class:`~sixdof_jax.aero.callback.OracleError` records of a failed oracle
-    resumed_from: int | None  #: the checkpoint step a resume started from
-    replay_max_diff: float | None  #: max |replayed - logged| over the replayed state leaves
-    n_replayed: int  #: steps replayed against the log on resume
-    server_report: str | None = None  #: the coordinator's word on a dead server (last log lines)
-
-    @property
-    def message(self) -> str:
-        """The ending in words, with the oracle's error when it failed."""
-        base = f"{self.event} at t = {float(self.trajectory.t_event):.6g} s after " \
-               f"{int(self.trajectory.n_steps)} steps"
-        return base + "".join(f"; {e}" for e in self.errors[:1]) + (
-            f"\n{self.server_report}" if self.server_report else "")
-
-
-def _oracle_of(model):
-    cbs = callbacks(model.aero)
-    if len(cbs) != 1:
-        raise ValueError(f"run_coupled needs exactly one Callback oracle in the aero model, "
-                         f"found {len(cbs)}")
-    return cbs[0].oracle
+    R_OF: jax.Array
+    omega_rel_F: jax.Array
+    r_O: jax.Array
+    r_g_O: jax.Array
+    v_g_O: jax.Array
+    r_O_nd: jax.Array
+    r_g_O_nd: jax.Array
+    v_g_O_nd: jax.Array
+    omega_rel_F_nd: jax.Array
+    t_nd: jax.Array
+    sub_t_nd: jax.Array  #: (k,) nondimensional substep times
+    sub_T_nd: jax.Array  #: (k, 4, 4) grid → O transforms, grid units
+    sub_R_OF: jax.Array  #: (k, 3, 3)
+    sub_r_g_O_nd: jax.Array  #: (k, 3)
+    sub_v_g_O_nd: jax.Array  #: (k, 3)
+    sub_omega_rel_F_nd: jax.Array  #: (k, 3)
+    jet_p0: jax.Array  #: (k, n_jets) plenum total pressure [Pa]
+    jet_PR: jax.Array  #: (k, n_jets) eq 26
+    jet_TR: jax.Array  #: (k, n_jets) eq 27
 
 
-def _row(step, t, x, C, status, diag) -> str:
-    row = {"step": int(step), "t": float(t)}
-    row.update({k: np.asarray(getattr(x, k), float).tolist() for k in _LEAVES})
-    row["C"] = [None if not math.isfinite(c) else c for c in np.asarray(C, float).tolist()]
-    row["aero_status"] = int(status)
-    row["diagnostics"] = diag or {}
-    return json.dumps(row, separators=(",", ":"))
+@pytree_dataclass
+class Coupling:
+    """Settings of a coupled run.
+
+    Attributes:
+        ref: the frame chain's :class:`~sixdof_jax.cfd.frames.FrameReference` (``None``:
+            built from the initial state with the CG at the grid origin, L_grid = 1 per
+            reference length, a_ref the initial speed of sound).
+        k: flow-solver substeps per propagator step (Δt = k Δt_fs), static.
+        order: ``"cubic"`` (paper, C¹) or ``"quintic"`` (C²) substep interpolation, static.
+        freeze: ``"coefficients"`` or ``"loads"`` held across the RK4 stages, static.
+        jets: :class:`~sixdof_jax.cfd.jets.Jets` or ``None``.
+        controller: an open-loop :class:`~sixdof_jax.cfd.jets.Schedule` (a pytree), or
+        control_fn: a pure JAX function ``(t, x) -> (p0_cmd [Pa], T0_cmd [K])`` of the state
+            (closed loop; static, hashed by identity). One of them is needed with jets.
+        p0_init_Pa: (n_jets,) initial plenum pressures, or ``None`` (ambient).
+    """
+
+    ref: Any = None
+    k: int = static(1)
+    order: str = static("cubic")
+    freeze: str = static("coefficients")
+    jets: Any = None
+    controller: Any = None
+    p0_init_Pa: Any = None
+    control_fn: Any = static(None)
 
 
-def _append(path: Path, lines: list[str]) -> None:
-    if not lines:
-        return
-    with open(path, "a") as fh:
-        fh.write("".join(line + "\n" for line in lines))
-        fh.flush()
-        os.fsync(fh.fileno())
+@pytree_dataclass
+class CoupledTrajectory:
+    """Result of :func:`propagate_coupled`: one sample per oracle request (leading axis N).
+
+    Attributes:
+        t, x: time [s] and state of each request (forced history first, then free flight).
+        C: (N, 6) the oracle's coefficients at each request; status: (N,) its status.
+        forced: (N,) True for the startup history's forced-motion steps.
+        valid: (N,) False after the run stopped.
+        p0: (N, k, n_jets) plenum pressures at the substeps; PR, TR: eqs 26–27 there.
+        T_nd: (N, k, 4, 4) the substep transforms sent.
+        F_jet_B, M_jet_B: (N, 3) the jets' own load used for the step from t_n [N, N m].
+        x_end: state after the last step; event: int32 (``COMPLETED``, ``ORACLE_FAILED``,
+            ``NONFINITE``).
+    """
+
+    t: jax.Array
+    x: State
+    C: jax.Array
+    status: jax.Array
+    forced: jax.Array
+    valid: jax.Array
+    p0: jax.Array
+    PR: jax.Array
+    TR: jax.Array
+    T_nd: jax.Array
+    F_jet_B: jax.Array
+    M_jet_B: jax.Array
+    x_end: State
+    event: jax.Array
 
 
-def _read_jsonl(path: Path, *, repair=False) -> list[dict]:
-    """The complete lines of a JSON-lines file; a torn last line (a crash mid-write) is dropped
-    (and cut from the file with ``repair``)."""
-    if not path.exists():
-        return []
-    data = path.read_bytes()
-    rows, good_end, pos = [], 0, 0
-    for line in data.split(b"\n")[:-1]:
-        pos += len(line) + 1
-        try:
-            rows.append(json.loads(line))
-        except ValueError:
-            break
-        good_end = pos
-    if repair and good_end != len(data):
-        with open(path, "r+b") as fh:
-            fh.truncate(good_end)
-    return rows
+@pytree_dataclass
+class _Held:
+    """An aero model that returns a fixed result (the coefficients of this step)."""
+
+    res: AeroResult
+
+    def __call__(self, fc, ctx):
+        return self.res
 
 
-def read_log(run_dir) -> list[dict]:
-    """The accepted steps of a coupled run's log, in step order (``RUN/steps.jsonl``; of two
-    lines for one step, written before and after a resume, the later one)."""
-    rows = {}
-    for r in _read_jsonl(Path(run_dir) / STEPS_FILE):
-        rows[r["step"]] = r
-    return [rows[k] for k in sorted(rows)]
+def _where(c, a, b):
+    return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
 
 
-def _state(row) -> State:
-    return State(**{k: jnp.asarray(row[k], dtype=float) for k in _LEAVES})
+def _all_finite(x):
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
 
 
-def _trajectory(rows, status, t_event) -> Trajectory:
-    x = State(**{k: jnp.asarray([r[k] for r in rows], dtype=float) for k in _LEAVES})
-    C = jnp.asarray([[math.nan if c is None else c for c in r["C"]] for r in rows], dtype=float)
-    st = jnp.asarray([r["aero_status"] for r in rows], dtype=jnp.int32)
-    t = jnp.asarray([r["t"] for r in rows], dtype=float)
-    n_oor = int(np.sum(np.asarray(st[:-1]) == 1))
-    return Trajectory(t=t, x=x, C=C, aero_status=st, valid=jnp.ones(len(rows), bool),
-                      status=jnp.int32(status), t_event=jnp.asarray(t_event, float),
-                      t_end=t[-1], x_end=jax.tree.map(lambda a: a[-1], x),
-                      n_steps=jnp.int32(rows[-1]["step"]), n_out_of_range=jnp.int32(n_oor))
+@functools.partial(jax.jit, static_argnames=("n_steps", "n_hist"))
+def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
+    cp = coupling
+    k, jets = cp.k, cp.jets
+    nj = 0 if jets is None else jets.n
+    dt = jnp.asarray(dt, float)
+    t_start = t0 - n_hist * dt
+    first = x0 if n_hist == 0 else jax.tree.map(lambda a: a[0], hist_x)
+    # the prescribed state at index n + 1 of each forced step: hist[1:], then x0 (also the
+    # unused filler of the free steps)
+    fill = jax.tree.map(lambda a: jnp.broadcast_to(a, (n_steps + 1,) + a.shape), x0)
+    forced_next = fill if n_hist == 0 else jax.tree.map(
+        lambda h, f: jnp.concatenate([h[1:], f]), hist_x, fill)
+    forced_next = jax.tree.map(lambda a: a[: n_hist + n_steps], forced_next)
+
+    def air(x, t):
+        return air_data(model, x, t, model.rates)
+
+    a0 = air(first, t_start).air
+    p0_init = (jnp.zeros(0) if jets is None else
+               (jnp.broadcast_to(a0.p, (nj,)) if cp.p0_init_Pa is None
+                else jnp.asarray(cp.p0_init_Pa, float)))
+    zero3 = jnp.zeros(3)
+    acc0 = end_accelerations(model, first, t_start, jnp.zeros(6))
+
+    def body(carry, xs_in):
+        x_prev, x, t, n, acc_a, p0, C_prev, extra_prev, done, event = carry
+        x_forced = xs_in
+        started = n > 0
+        # -- substeps between X(t_{n-1}) and X(t_n); the start: all at X(t_0), no ramp
+        if cp.order == "quintic":
+            acc_b = end_accelerations(model, x, t, C_prev, extra_prev)
+            kw = dict(order=cp.order, acc_a=acc_a, acc_b=acc_b)
+        else:
+            kw = {}
+        sub = substep_states(_where(started, x_prev, x), x, dt, k, **kw)
+        sub = _where(started, sub, jax.tree.map(lambda a: jnp.broadcast_to(a, (k,) + a.shape), x))
+        t_sub = t - dt + dt * jnp.arange(1, k + 1) / k
+        t_sub = jnp.where(started, t_sub, t)
+        poses = jax.vmap(lambda xs, ts: cfd_pose(model.planet, xs, ts, cp.ref))(sub, t_sub)
+        T_nd = jax.vmap(grid_transform_nd)(poses)
+        # -- the plenum ramp (eq 25) per substep, ratios (26)-(27)
+        dt_fs = jnp.where(started, dt / k, 0.0)
+
+        def ramp(p, j):
+            xs_j = jax.tree.map(lambda a: a[j], sub)
+            air_j = air(xs_j, t_sub[j]).air
+            if jets is None:
+                return p, (p, p, p)
+            ctrl = cp.controller if cp.controller is not None else cp.control_fn
+            p_cmd, T_cmd = _jets.commands(jets, ctrl, t_sub[j], xs_j, air_j.p)
+            p = _jets.plenum_ramp(jets, p, p_cmd, dt_fs)
+            PR, TR = _jets.ratios(p, T_cmd, air_j.p, air_j.T)
+            return p, (p, PR, TR)
+
+        p0_new, (p_sub, PR, TR) = jax.lax.scan(ramp, p0, jnp.arange(k))
+        pose_n = cfd_pose(model.planet, x, t, cp.ref)
+        ctx_pose = CoupledPose(*pose_n, sub_t_nd=poses.t_nd, sub_T_nd=T_nd, sub_R_OF=poses.R_OF,
+                               sub_r_g_O_nd=poses.r_g_O_nd, sub_v_g_O_nd=poses.v_g_O_nd,
+                               sub_omega_rel_F_nd=poses.omega_rel_F_nd,
+                               jet_p0=p_sub, jet_PR=PR, jet_TR=TR)
+        ad = air(x, t)
+        res = model.aero(ad.fc, AeroContext(t=t, step=n, dt=dt, pose=ctx_pose))
+        # -- the jets' own load, held over the step
+        if jets is None:
+            extra = (zero3, zero3)
+        else:
+            extra = _jets.jet_loads(jets, p0_new, ad.air.p)
+        held = dataclasses.replace(model, aero=_Held(res))
+        x_rk, _ = rk4_step(held, x, t, dt, freeze=cp.freeze, extra_B=extra)
+        # the acceleration at X(t_n) that starts the next interval: the one this interval
+        # ended with (C² across the knot); at the start, with the coefficients just returned
+        if cp.order == "quintic":
+            acc_next = _where(started, acc_b, end_accelerations(model, x, t, res.C, extra))
+        else:
+            acc_next = acc_a
+        forced = n + 1 <= n_hist
+        x1 = _where(forced, x_forced, x_rk)
+        failed = res.status == STATUS_FAILED
+        bad = ~_all_finite(x1)
+        stop = ~done & (failed | bad)
+        new_event = jnp.where(failed, ORACLE_FAILED, NONFINITE)
+        go = ~done & ~stop
+        out = (t, x, res.C, res.status, n < n_hist, ~done, p_sub, PR, TR, T_nd, extra[0],
+               extra[1])
+        carry = (_where(go, x, x_prev), _where(go, x1, x), jnp.where(go, t + dt, t),
+                 n + go.astype(jnp.int32), _where(go, acc_next, acc_a), jnp.where(go, p0_new, p0),
+                 jnp.where(go, res.C, C_prev), _where(go, extra, extra_prev), done | stop,
+                 jnp.where(stop, new_event, event).astype(jnp.int32))
+        return carry, out
+
+    carry0 = (first, first, jnp.asarray(t_start, float), jnp.int32(0), acc0, p0_init,
+              jnp.zeros(6), (zero3, zero3), jnp.asarray(False), jnp.int32(COMPLETED))
+    carry, out = jax.lax.scan(body, carry0, forced_next)
+    t, x, C, st, forced, valid, p_sub, PR, TR, T_nd, Fj, Mj = out
+    return CoupledTrajectory(t=t, x=x, C=C, status=st, forced=forced, valid=valid, p0=p_sub,
+                             PR=PR, TR=TR, T_nd=T_nd, F_jet_B=Fj, M_jet_B=Mj, x_end=carry[1],
+                             event=carry[9])
 
 
-def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_steps: int = 50,
-                checkpoint_every: int | None = None, t0: float = 0.0, scheme: str = "frozen",
-                t_final=None, stop_alt_m=None, resume: bool = False,
-                on_chunk=None, server=None) -> CoupledResult:
-    """Propagate against a (stateful) oracle with a durable log and checkpoints.
+def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: Coupling,
+                      history=None) -> CoupledTrajectory:
+    """Propagate with a (stateful) flow-solver oracle, substeps, jets and a startup history.
 
     Arguments:
-        model: a Model whose aero holds one :class:`~sixdof_jax.aero.callback.Callback` around
-            an oracle with ``step_offset`` (a :class:`~sixdof_jax.aero.remote.RemoteOracle`)
-            and, for checkpoints, ``checkpoint(tag)``/``restore(tag)``.
-        x0: the initial state (ignored on resume: the log's state is used).
-        run_dir: the run's directory (created; on resume, the interrupted run's directory).
-        dt, n_steps, t0, scheme, t_final, stop_alt_m: as for ``propagate`` (whole run).
-        chunk_steps: steps per ``propagate`` call (one compilation for all full chunks).
-        checkpoint_every: checkpoint the oracle every this many steps (a multiple of
-            ``chunk_steps``; default ``chunk_steps``; 0: never).
-        resume: continue the run in ``run_dir`` from its oracle's last checkpoint.
-        on_chunk: called with the global step count after each chunk (progress, tests).
-        server: the :class:`oracles.coordinator.ServerProcess` serving the oracle, if any: when
-            the oracle fails and the process is dead, its report (exit status, last log lines)
-            goes into the result.
+        model: the :class:`~sixdof_jax.core.model.Model`; ``model.aero`` is the oracle.
+        x0: the state at ``t0`` (quaternion attitude).
+        dt: propagator step Δt [s] (the flow solver steps Δt/k).
+        n_steps: free-flight steps (static).
+        t0: time of ``x0`` [s].
+        coupling: a :class:`Coupling`.
+        history: ``None`` (cold start: the flow solver starts at X(t0)) or the states of a
+            startup history (:func:`sixdof_jax.cfd.startup.history`), a State with a leading
+            (n_hist,) axis at ``t0 − n_hist Δt … t0 − Δt``.
 
     Returns:
-        A :class:`CoupledResult`.
+        A :class:`CoupledTrajectory` with ``n_hist + n_steps`` samples.
 
     Raises:
-        ValueError: bad settings, or (resume) settings that differ from ``RUN/run.json`` or no
-            log to resume.
+        ValueError: a bad order, freeze, k, step count, or jets without a controller.
     """
-    run_dir = Path(run_dir)
-    checkpoint_every = chunk_steps if checkpoint_every is None else int(checkpoint_every)
-    if chunk_steps <= 0 or n_steps <= 0:
-        raise ValueError(f"chunk_steps and n_steps must be > 0, got {chunk_steps}, {n_steps}")
-    if checkpoint_every % chunk_steps:
-        raise ValueError(f"checkpoint_every={checkpoint_every} is not a multiple of "
-                         f"chunk_steps={chunk_steps}")
-    oracle = _oracle_of(model)
-    can_checkpoint = checkpoint_every > 0 and bool(getattr(
-        oracle, "can_checkpoint", callable(getattr(oracle, "checkpoint", None))))
-    settings = dict(dt=float(dt), n_steps=int(n_steps), chunk_steps=int(chunk_steps),
-                    checkpoint_every=checkpoint_every, t0=float(t0), scheme=scheme,
-                    t_final=t_final, stop_alt_m=stop_alt_m)
-    steps_path, ck_path = run_dir / STEPS_FILE, run_dir / CHECKPOINTS_FILE
-    logged: list[dict] = []
-    resumed_from = None
-    if resume:
-        try:
-            saved = json.loads((run_dir / RUN_FILE).read_text())
-        except (OSError, ValueError) as e:
-            raise ValueError(f"cannot resume from {str(run_dir)!r}: no readable {RUN_FILE} "
-                             f"({e})") from None
-        diff = {k: (saved.get(k), settings[k]) for k in _SETTINGS if saved.get(k) != settings[k]}
-        if diff:
-            raise ValueError(f"cannot resume {str(run_dir)!r} with other settings: "
-                             + ", ".join(f"{k} was {a!r}, now {b!r}" for k, (a, b) in diff.items()))
-        _read_jsonl(steps_path, repair=True)  # cut a torn last line
-        logged = read_log(run_dir)
-        if not logged:
-            raise ValueError(f"cannot resume from {str(run_dir)!r}: {STEPS_FILE} holds no step")
-        cks = [c for c in _read_jsonl(ck_path, repair=True) if c["step"] <= logged[-1]["step"]]
-        if cks and can_checkpoint:
-            resumed_from = cks[-1]["step"]
-            oracle.restore(cks[-1]["tag"])
-        else:
-            resumed_from = 0  # no checkpoint: the oracle starts afresh from step 0
-        start = logged[resumed_from]
-        assert start["step"] == resumed_from
-        x, t, k = _state(start), float(start["t"]), resumed_from
-    else:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        for p in (steps_path, ck_path):
-            if p.exists():
-                raise ValueError(f"{str(p)!r} exists: resume that run or use a new directory")
-        (run_dir / RUN_FILE).write_text(json.dumps(settings, indent=1))
-        x, t, k = x0, float(t0), 0
-    n_logged = logged[-1]["step"] if logged else -1
-    replay_diff, n_replayed = None, 0
-    status, t_event = COMPLETED, t
-    ck_error = None
-    while k < n_steps:
-        n = min(chunk_steps, n_steps - k)
-        oracle.step_offset = k
-        clear_oracle_errors(model)
-        tr = propagate(model, x, dt=dt, n_steps=n, t0=t, scheme=scheme, t_final=t_final,
-                       stop_alt_m=stop_alt_m)
-        tr = jax.device_get(tr)
-        n_acc = int(tr.n_steps)
-        diags = getattr(oracle, "diagnostics", {})
-        lines = []
-        for i in range(0 if k == 0 and n_logged < 0 else 1, n_acc + 1):
-            xi = jax.tree.map(lambda a: a[i], tr.x)
-            step = k + i
-            if step <= n_logged:  # replayed: compare with the log instead of writing it again
-                ref = logged[step]
-                d = max(float(np.max(np.abs(np.asarray(getattr(xi, f)) - np.asarray(ref[f]))))
-                        for f in _LEAVES)
-                replay_diff = d if replay_diff is None else max(replay_diff, d)
-                n_replayed += 1
-                if ref["aero_status"] != STATUS_FAILED:
-                    continue
-                # the state where the oracle failed: its coefficients now exist; a later line
-                # for the same step supersedes the earlier one (read_log keeps the last)
-            # the chunk's last state: its coefficients are the final call's (``C[-1]``)
-            j = n if i == n_acc else i
-            lines.append(_row(step, tr.t[i], xi, tr.C[j], tr.aero_status[j],
-                              diags.get(step, {})))
-        _append(steps_path, lines)
-        k, x, t = k + n_acc, tr.x_end, float(tr.t_end)
-        status, t_event = int(tr.status), float(tr.t_event)
-        if on_chunk is not None:
-            on_chunk(k)
-        if status not in (COMPLETED,) or n_acc < n:
-            break
-        if can_checkpoint and k % checkpoint_every == 0 and k > n_logged:
-            tag = f"step{k:09d}"
-            try:
-                oracle.checkpoint(tag)
-            except Exception as e:  # noqa: BLE001 - the server died between two chunks
-                ck_error = OracleError(k, t, type(e).__name__, f"checkpoint failed: {e}")
-                status = ORACLE_FAILED
-                break
-            _append(ck_path, [json.dumps({"step": k, "tag": tag, "t": t})])
-    errors = oracle_errors(model) if EVENTS[status] == "oracle_failed" else []
-    if ck_error is not None:
-        errors.append(ck_error)
-    report = None
-    if errors and server is not None:
-        import time
+    cp = coupling
+    if cp.order not in ORDERS:
+        raise ValueError(f"coupling.order={cp.order!r} is not one of {ORDERS}")
+    if cp.freeze not in FREEZES:
+        raise ValueError(f"coupling.freeze={cp.freeze!r} is not one of {FREEZES}")
+    if not (isinstance(cp.k, int) and cp.k >= 1):
+        raise ValueError(f"coupling.k must be a positive int (substeps per step), got {cp.k!r}")
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
+    if cp.jets is not None and (cp.controller is None) == (cp.control_fn is None):
+        raise ValueError("coupling.jets needs exactly one of controller (a jets.Schedule) and "
+                         "control_fn (a function (t, x) -> (p0_cmd, T0_cmd))")
+    if not x0.uses_quaternion:
+        raise ValueError("propagate_coupled needs a quaternion state (attitude = 'quaternion')")
+    if cp.ref is None:
+        a = air_data(model, x0, t0, model.rates).fc.a
+        cp = dataclasses.replace(cp, ref=make_reference(
+            model.planet, x0, t0, r_cg_F=jnp.zeros(3), L_grid=1.0, L_ref=model.vehicle.L_m,
+            a_ref=a))
+    n_hist = 0 if history is None else int(history.r_I.shape[0])
+    return _run(model, x0, dt, jnp.asarray(t0, float), cp, history, n_steps=n_steps,
+                n_hist=n_hist)
 
-        for _ in range(20):  # the process may take a moment to be reaped after its socket closed
-            if not server.alive():
-                break
-            time.sleep(0.05)
-        try:
-            server.check()
-        except Exception as e:  # noqa: BLE001 - ServerDied: reported, not raised
-            report = str(e)
-    rows = read_log(run_dir)
-    if status == COMPLETED and t_final is not None and rows and rows[-1]["t"] >= t_final:
-        status = FINAL_TIME
-    if status not in (GROUND_IMPACT,):
-        t_event = rows[-1]["t"]
-    return CoupledResult(trajectory=_trajectory(rows, status, t_event), event=EVENTS[status],
-                         errors=errors, resumed_from=resumed_from, replay_max_diff=replay_diff,
-                         n_replayed=n_replayed, server_report=report)
+
+# CoupledPose starts with CFDPose's fields, in its order (built as CoupledPose(*pose, ...))
+assert CoupledPose._fields[: len(CFDPose._fields)] == CFDPose._fields

@@ -10,11 +10,11 @@ from sixdof_jax.cli._common import err as _err
 def run_remote(case, args):
     """Run ``case`` with its aero on the server ``args.oracle`` through the coupled driver
     (log and checkpoints in ``args.resume`` or ``OUT/coupled``); returns the
-    :class:`~sixdof_jax.cfd.coupled.CoupledResult`, or an exit status on failure."""
+    :class:`~sixdof_jax.cfd.runlog.CoupledResult`, or an exit status on failure."""
     from oracles.wire.client import ServerGone, WireError
     from sixdof_jax.aero.callback import Callback
     from sixdof_jax.aero.remote import RemoteOracle
-    from sixdof_jax.cfd.coupled import run_coupled
+    from sixdof_jax.cfd.runlog import run_coupled
 
     if not args.oracle:
         _err("--resume needs --oracle tcp://HOST:PORT (the restarted server)")

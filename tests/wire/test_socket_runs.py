@@ -1,4 +1,4 @@
-"""Whole runs through the socket (sixdof_jax.aero.remote, sixdof_jax.cfd.coupled,
+"""Whole runs through the socket (sixdof_jax.aero.remote, sixdof_jax.cfd.runlog,
 oracles.coordinator): the same trajectory as the native surrogate, faults that end a run cleanly
 with the good steps kept, resume after a killed server, and exactly one advance per step under
 jax.checkpoint and jax.grad.
@@ -25,7 +25,7 @@ from oracles.lagging import LaggingOracle
 from oracles.interface import OracleRequest
 from sixdof_jax.aero.callback import Callback, clear_oracle_errors, oracle_errors
 from sixdof_jax.aero.remote import RemoteOracle
-from sixdof_jax.cfd.coupled import read_log, run_coupled
+from sixdof_jax.cfd.runlog import read_log, run_coupled
 from sixdof_jax.core.integrate import propagate
 from sixdof_jax.io import load_case
 from tests.wire.helpers import serve
