@@ -39,7 +39,7 @@ resolves ulp(1e9 m) = 1.2e-7 m. Each step adds a few 0.1 mm to the vertical comp
 to that grid, so the vertical displacement carries ~1e-7 m of accumulated rounding after a
 few steps, growing with R. This, not curvature, dominates |Δr| at 1e9 m; the downrange
 component (a small coordinate in ECI, resolved to 1e-14 m) shows the curvature term cleanly and
-scales as 1/R (``tests/aero/test_oracles.py`` checks it at 1e9 and 4e9 m).
+scales as 1/R (``tests/aero/test_reference_shots.py`` checks it at 1e9 and 4e9 m).
 
     python benchmarks/cross_code_anf.py [--out out/cross_code] [--radii 1e9 4e9 1.6e10]
                                         [--alt-m 0] [--freeze coefficients|loads|both]
