@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import threading
 import time
 
 import numpy as np
@@ -63,6 +64,10 @@ class WireClient:
         self.url = f"tcp://{self.host}:{self.port}"
         self.timeout = timeout
         self.t_encode = self.t_socket = 0.0
+        # one request/reply exchange at a time: XLA may run host callbacks (an evaluation and
+        # a Jacobian) on several threads at once, and interleaved frames would desynchronize
+        # the length-prefixed stream
+        self._lock = threading.RLock()
         try:
             self.sock = socket.create_connection((self.host, self.port), timeout=connect_timeout)
         except OSError as e:
@@ -74,11 +79,16 @@ class WireClient:
         self.hello = self.call(hello, timeout=connect_timeout)
 
     def call(self, msg: dict, *, timeout=None, what=None) -> dict:
-        """Send ``msg`` and return the reply of the same type.
+        """Send ``msg`` and return the reply of the same type (thread-safe: one exchange at a
+        time on the connection).
 
         Raises:
             WireError: an ``error`` reply; ServerGone: the connection failed or timed out.
         """
+        with self._lock:
+            return self._call(msg, timeout=timeout, what=what)
+
+    def _call(self, msg: dict, *, timeout=None, what=None) -> dict:
         timeout = self.timeout if timeout is None else timeout
         what = what or msg["type"]
         t0 = time.perf_counter()
