@@ -43,7 +43,7 @@ from sixdof_jax.cfd import jets as _jets
 from sixdof_jax.cfd.frames import CFDPose, cfd_pose, grid_transform_nd, make_reference
 from sixdof_jax.cfd.interpolate import ORDERS, end_accelerations, substep_states
 from sixdof_jax.core.events import COMPLETED, NONFINITE, ORACLE_FAILED
-from sixdof_jax.core.integrate import FREEZES, rk4_step
+from sixdof_jax.core.integrate import FREEZES, all_finite, rk4_step
 from sixdof_jax.core.state import State
 from sixdof_jax.env.airdata import air_data
 
@@ -151,10 +151,6 @@ def _where(c, a, b):
     return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
 
 
-def _all_finite(x):
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
-
-
 @functools.partial(jax.jit, static_argnames=("n_steps", "n_hist"))
 def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
     cp = coupling
@@ -234,7 +230,7 @@ def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
         forced = n + 1 <= n_hist
         x1 = _where(forced, x_forced, x_rk)
         failed = res.status == STATUS_FAILED
-        bad = ~_all_finite(x1)
+        bad = ~all_finite(x1)
         stop = ~done & (failed | bad)
         new_event = jnp.where(failed, ORACLE_FAILED, NONFINITE)
         go = ~done & ~stop

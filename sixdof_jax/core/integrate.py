@@ -274,7 +274,8 @@ def _impact_state(model, xa, ta, xb, tb, level):
     return ta + s * h, x
 
 
-def _all_finite(x: State):
+def all_finite(x: State):
+    """True when every leaf of ``x`` is finite (the non-finite-state event)."""
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
 
 
@@ -318,7 +319,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
 
         x1, res = jax.lax.cond(done, hold, advance, None)
         t1 = t + h
-        bad = ~_all_finite(x1)
+        bad = ~all_finite(x1)
         failed = res.status == STATUS_FAILED
         # the oracle's own failure explains a NaN state it caused, so it is reported first
         new_status = jnp.where(failed, ORACLE_FAILED, jnp.where(bad, NONFINITE, COMPLETED))
