@@ -34,7 +34,7 @@ from .adapter import Fun3dAdapter
 from .request import substeps
 
 __all__ = ["Fun3dBackend", "Fun3dConfigError", "Fun3dSolverError", "Fun3dStepError",
-           "read_namelist", "check_moving_body"]
+           "read_namelist", "check_moving_body", "check_project"]
 
 
 class Fun3dConfigError(ValueError):
@@ -94,6 +94,26 @@ def check_moving_body(project_dir, body: int = 1) -> None:
                                    f"'{v}' ({want})")
 
 
+def check_project(project_dir, namelist="fun3d.nml", body: int = 1) -> dict:
+    """Check a FUN3D project directory for this backend; its namelist's assignments.
+
+    Raises:
+        Fun3dConfigError: no such directory, no namelist or no ``project_rootname`` in it, or
+            ``moving_body.input`` not asking for external rigid motion of ``body``.
+    """
+    if not os.path.isdir(project_dir):
+        raise Fun3dConfigError(f"FUN3D project directory {project_dir} does not exist (it "
+                               "holds fun3d.nml, moving_body.input and the grid)")
+    nml_path = os.path.join(project_dir, namelist)
+    if not os.path.exists(nml_path):
+        raise Fun3dConfigError(f"no {namelist} in {project_dir} (FUN3D's namelist)")
+    nml = read_namelist(nml_path)
+    check_moving_body(project_dir, body)
+    if not nml.get("project_rootname"):
+        raise Fun3dConfigError(f"{nml_path} sets no project_rootname")
+    return nml
+
+
 class Fun3dBackend:
     """FUN3D as a step-keyed oracle object (``evaluate(request) -> OracleReply``).
 
@@ -111,6 +131,8 @@ class Fun3dBackend:
         checkpoint_every: save restart files every N answered steps (0: never automatically).
         comm: an MPI communicator or ``None``.
         adapter: a ready :class:`~oracles.fun3d.adapter.Fun3dAdapter` (tests), else built here.
+        start: start the solver now (default); ``False``: at the first step, or from the
+            restart files at :meth:`load_state`.
 
     Raises:
         Fun3dConfigError: missing files, wrong motion settings, or a bad argument.
@@ -121,16 +143,11 @@ class Fun3dBackend:
 
     def __init__(self, project_dir, *, r_cg_grid, S_grid, L_grid, q_ref_Pa, body=1, jet_bc=(),
                  mach_ref=None, namelist="fun3d.nml", checkpoint_every=1, comm=None,
-                 adapter=None):
+                 adapter=None, start=True):
         self.project_dir = os.path.abspath(project_dir)
+        nml = check_project(self.project_dir, namelist, body)
         nml_path = os.path.join(self.project_dir, namelist)
-        if not os.path.exists(nml_path):
-            raise Fun3dConfigError(f"no {namelist} in {self.project_dir} (FUN3D's namelist)")
-        nml = read_namelist(nml_path)
-        check_moving_body(self.project_dir, body)
-        root = nml.get("project_rootname")
-        if not root:
-            raise Fun3dConfigError(f"{nml_path} sets no project_rootname")
+        root = nml["project_rootname"]
         if mach_ref is None:
             if "mach_number" not in nml:
                 raise Fun3dConfigError(f"{nml_path} sets no mach_number; pass mach_ref")
@@ -148,7 +165,10 @@ class Fun3dBackend:
         self.checkpoint_every = int(checkpoint_every)
         self.adapter = adapter or Fun3dAdapter(self.project_dir, root, comm=comm,
                                                options={"restart_write_freq": 1})
-        self.adapter.start(restart=False)
+        # start=False defers the solver's start to the first step (a restore starts it from
+        # the restart file instead: no static solution computed only to be replaced)
+        if start:
+            self.adapter.start(restart=False)
         self.last_step = -1
         self.last_reply = None
         self.last_checkpoint = None
@@ -167,6 +187,8 @@ class Fun3dBackend:
                 f"it answers step {self.last_step} again (cached) or step {self.last_step + 1} "
                 "next; any other step needs restore()")
         sub = substeps(request)
+        if self.adapter.flow is None:
+            self.adapter.start(restart=False)
         if sub.PR.shape[1] != len(self.jet_bc):
             raise ValueError(f"the request has {sub.PR.shape[1]} jets, the backend was given "
                              f"{len(self.jet_bc)} jet boundaries (jet_bc={self.jet_bc})")
@@ -223,14 +245,27 @@ class Fun3dBackend:
         if step != self.last_step:
             raise Fun3dStepError(f"checkpoint({step}): the flow is at step {self.last_step}")
         d = self._dir(step)
-        self.adapter.save_restart(d)
-        with open(os.path.join(d, "reply.json"), "w", encoding="utf-8") as fh:
-            json.dump({"step": step, "C": [float(c) for c in self.last_reply.C],
-                       "t_nd": self.last_t_nd}, fh)
+        self.save_state(d)
         prev, self.last_checkpoint = self.last_checkpoint, step
         if prev is not None and prev != step:
             shutil.rmtree(self._dir(prev), ignore_errors=True)  # keep the newest only
         return d
+
+    def save_state(self, d) -> None:
+        """Copy the solver's restart files and the last answer into the folder ``d``.
+
+        Raises:
+            Fun3dStepError: no step answered yet (nothing to save).
+        """
+        if self.last_reply is None:
+            raise Fun3dStepError("nothing to checkpoint: the FUN3D backend has answered no "
+                                 "step yet")
+        self.adapter.save_restart(d)
+        with open(os.path.join(d, "reply.json"), "w", encoding="utf-8") as fh:
+            json.dump({"step": self.last_step, "C": [float(c) for c in self.last_reply.C],
+                       "t_nd": self.last_t_nd}, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
 
     def restore(self, step) -> None:
         """Restart the solver from the checkpoint of ``step``; the next request is step + 1.
@@ -242,8 +277,20 @@ class Fun3dBackend:
         if not os.path.isdir(d):
             raise Fun3dStepError(f"no checkpoint for step {step} under {d} "
                                  f"(the last one is {self.last_checkpoint})")
-        with open(os.path.join(d, "reply.json"), encoding="utf-8") as fh:
-            saved = json.load(fh)
+        self.load_state(d)
+
+    def load_state(self, d) -> None:
+        """Restart the solver from the restart files and answer saved in the folder ``d``
+        (:meth:`save_state`); the next request is the saved step + 1.
+
+        Raises:
+            Fun3dStepError: ``d`` holds no saved answer.
+        """
+        try:
+            with open(os.path.join(d, "reply.json"), encoding="utf-8") as fh:
+                saved = json.load(fh)
+        except FileNotFoundError:
+            raise Fun3dStepError(f"{d} holds no FUN3D checkpoint (no reply.json)") from None
         try:
             self.adapter.stop()
         except Exception:  # a crashed solver may not finish cleanly; the restart replaces it

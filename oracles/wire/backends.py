@@ -15,22 +15,42 @@ step, in order (the step semantics of docs/wire.md); a stateless one is asked ev
 
 from __future__ import annotations
 
-__all__ = ["BACKENDS", "make_backend"]
+__all__ = ["BACKENDS", "SOLVER_BACKENDS", "make_backend"]
 
-BACKENDS = ("anf", "siad", "lagging")
+BACKENDS = ("anf", "siad", "lagging", "fun3d")
+#: Backends that drive one flow solver: one session at a time, and a project directory.
+SOLVER_BACKENDS = ("fun3d",)
 
 
-def make_backend(name: str, **options):
+def make_backend(name: str, project=None, **options):
     """A new backend object by name.
 
     Arguments:
-        name: ``"anf"`` or ``"siad"`` (the stateless surrogates) or ``"lagging"`` (the stateful
-            test backend, options as for :class:`oracles.lagging.LaggingOracle`).
+        name: ``"anf"`` or ``"siad"`` (the stateless surrogates), ``"lagging"`` (the stateful
+            test backend, options as for :class:`oracles.lagging.LaggingOracle`) or ``"fun3d"``
+            (FUN3D through its Python API, :class:`oracles.fun3d.served.ServedFun3d`).
+        project: the FUN3D project directory (``fun3d`` only, and required there).
         options: keyword options for the backend.
 
     Raises:
-        ValueError: an unknown name or options the backend does not take.
+        ValueError: an unknown name, options the backend does not take, a project directory
+            given to a backend that has none or missing for one that needs it (for fun3d also
+            a bad project, ``Fun3dConfigError``); ImportError / RuntimeError: the ``fun3d``
+            module is missing or lacks a call (``Fun3dMissingError`` / ``Fun3dApiError``).
     """
+    if name == "fun3d":
+        if project is None:
+            raise ValueError("backend 'fun3d' needs --project DIR (the FUN3D project directory "
+                             "with fun3d.nml and moving_body.input)")
+        from ..fun3d.served import ServedFun3d
+
+        try:
+            return ServedFun3d(project, **options)
+        except TypeError as e:
+            raise ValueError(f"backend 'fun3d': {e}") from None
+    if project is not None:
+        raise ValueError(f"backend {name!r} takes no --project (only {', '.join(SOLVER_BACKENDS)} "
+                         "does)")
     if name in ("anf", "siad"):
         from ..surrogate_oracle import SurrogateOracle
 

@@ -1,6 +1,7 @@
 """The oracle server: serves a backend over the wire protocol (``docs/wire.md``).
 
-``python -m oracles.wire.server --oracle anf|siad|lagging [--host H] [--port P] [--token-file F]``
+``python -m oracles.wire.server --oracle anf|siad|lagging|fun3d [--project DIR] [--host H] [--port P]
+[--token-file F]``
 (also ``sixdof serve``). numpy + standard library only, so it runs in a flow solver's Python.
 
 * Binds to loopback by default; a non-loopback bind needs a token, checked in the handshake with
@@ -37,7 +38,9 @@ from . import protocol as P
 __all__ = ["OracleServer", "InjectRawReply", "is_loopback", "main"]
 
 _TAG = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
-_MAX_POSE_KEYS, _MAX_POSE_SIZE = 32, 64
+# a coupled step sends ~20 pose arrays; the largest is sub_T_nd (k, 4, 4): 1024 numbers fit
+# k <= 64 substeps per step and keep a step frame under ~0.5 MiB
+_MAX_POSE_KEYS, _MAX_POSE_SIZE = 32, 1024
 _MAX_ERRORS_PER_CONNECTION = 1000
 
 
@@ -318,7 +321,9 @@ class OracleServer:
         first = P.check(msg, "first_step", int, optional=True) or 0
         with self._lock:
             if self._n_sessions >= self.max_sessions:
-                raise _Fatal("busy", f"the backend serves at most {self.max_sessions} session(s)")
+                raise _Fatal("busy", f"the backend serves at most {self.max_sessions} session(s) "
+                                     "at a time" + (" (one flow solver per server) and it is busy"
+                                                    if self.max_sessions == 1 else ""))
             self._n_sessions += 1
         try:
             backend = self.factory()
