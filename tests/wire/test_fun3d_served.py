@@ -325,3 +325,26 @@ def test_serve_fun3d_setup_errors_are_one_line_and_exit_2(tmp_path):
         err = r.stderr.strip()
         assert "\n" not in err and err.startswith("error: ") and text in err, err
         assert "listening" not in r.stdout
+
+
+def test_pose_arrays_fit_64_substeps_and_stay_bounded():
+    from tests.wire.helpers import FC, connect, raw_frame, read_reply, serve
+
+    server, _ = serve("anf")
+    try:
+        with connect(server) as sock:
+            sock.sendall(raw_frame({"type": "hello", "protocol": "sixdof-wire", "version": 1}))
+            assert read_reply(sock)["type"] == "hello"
+            sock.sendall(raw_frame({"type": "init"}))
+            assert read_reply(sock)["type"] == "init"
+            step = {"type": "step", "step": 0, "t": 0.0, "dt": 1e-3, "fc": list(FC)}
+            T64 = np.broadcast_to(np.eye(4), (64, 4, 4)).tolist()  # sub_T_nd for k = 64
+            sock.sendall(raw_frame(dict(step, pose={"sub_T_nd": T64})))
+            assert read_reply(sock)["type"] == "step"
+            T65 = np.broadcast_to(np.eye(4), (65, 4, 4)).tolist()
+            sock.sendall(raw_frame(dict(step, pose={"sub_T_nd": T65})))
+            r = read_reply(sock)
+            assert r["type"] == "error" and r["code"] == "field" and not r["fatal"]
+            assert "step.pose.sub_T_nd must hold at most 1024 finite numbers" in r["message"]
+    finally:
+        server.stop()
