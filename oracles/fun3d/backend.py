@@ -255,8 +255,12 @@ class Fun3dBackend:
         """Copy the solver's restart files and the last answer into the folder ``d``.
 
         Raises:
-            Fun3dStepError: no step answered yet (nothing to save).
+            Fun3dStepError: no step answered yet (nothing to save); Fun3dSolverError: the
+                solver failed in a step (its restart files are from inside that step).
         """
+        if self.broken is not None:
+            raise Fun3dSolverError(f"checkpoint refused: {self.broken}, so its restart files "
+                                   "are from inside that step; restore a checkpoint first")
         if self.last_reply is None:
             raise Fun3dStepError("nothing to checkpoint: the FUN3D backend has answered no "
                                  "step yet")

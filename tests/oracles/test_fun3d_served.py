@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from oracles.fun3d import Fun3dConfigError, Fun3dMissingError, Fun3dStepError
+from oracles.fun3d import Fun3dConfigError, Fun3dMissingError, Fun3dSolverError, Fun3dStepError
 from oracles.fun3d.served import ServedFun3d
 from oracles.wire.backends import make_backend
 from tests.oracles.test_fun3d import Q_REF, _moving_requests, _project, fake  # noqa: F401
@@ -99,3 +99,24 @@ def test_checkpoint_folder_round_trip_resumes_the_flow(tmp_path, fake):
     np.testing.assert_array_equal(np.array(C_res), np.array(C_ref[3:]))
     with pytest.raises(Fun3dStepError, match="holds no FUN3D checkpoint"):
         t.restore(tmp_path / "a")
+
+
+def test_no_checkpoint_of_a_failed_step(tmp_path, fake):
+    """A solver that failed in a substep has written restart files from inside that step."""
+    reqs = _moving_requests(3)
+    fake.FAULTS["iterate"] = 2 * 2 + 1  # step 2, first substep (k = 2)
+    s = ServedFun3d(_project(tmp_path, tau=2.0), **REF, jet_bc=[3, 4])
+    s.init({})
+    s.evaluate(reqs[0])
+    s.evaluate(reqs[1])
+    (tmp_path / "ck").mkdir()
+    s.checkpoint(tmp_path / "ck")
+    with pytest.raises(Fun3dSolverError, match=r"failed at step 2, substep 1 of 2.*the last "
+                                               r"checkpoint is of step 1: restore it"):
+        s.evaluate(reqs[2])
+    (tmp_path / "ck2").mkdir()
+    with pytest.raises(Fun3dSolverError, match="checkpoint refused: FUN3D failed at step 2"):
+        s.checkpoint(tmp_path / "ck2")
+    assert list((tmp_path / "ck2").iterdir()) == []  # nothing half-written
+    s.restore(tmp_path / "ck")
+    assert s.evaluate(reqs[2]).C is not None  # the fault fired once; step 2 again, from step 1
