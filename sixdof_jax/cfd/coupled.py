@@ -36,6 +36,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sixdof_jax._pytree import pytree_dataclass, static
 from sixdof_jax.aero.base import STATUS_FAILED, AeroContext, AeroResult
@@ -47,7 +48,8 @@ from sixdof_jax.core.integrate import FREEZES, all_finite, rk4_step
 from sixdof_jax.core.state import State
 from sixdof_jax.env.airdata import air_data
 
-__all__ = ["Coupling", "CoupledPose", "CoupledTrajectory", "propagate_coupled"]
+__all__ = ["Coupling", "CoupledPose", "CoupledTrajectory", "CoupledCarry", "propagate_coupled",
+           "start", "advance", "as_trajectory"]
 
 SUB_FIELDS = ("sub_t_nd", "sub_T_nd", "sub_R_OF", "sub_r_g_O_nd", "sub_v_g_O_nd",
               "sub_omega_rel_F_nd", "jet_p0", "jet_PR", "jet_TR")
@@ -117,7 +119,8 @@ class CoupledTrajectory:
         p0: (N, k, n_jets) plenum pressures at the substeps; PR, TR: eqs 26–27 there.
         T_nd: (N, k, 4, 4) the substep transforms sent.
         F_jet_B, M_jet_B: (N, 3) the jets' own load used for the step from t_n [N, N m].
-        x_end: state after the last step; event: int32 (``COMPLETED``, ``ORACLE_FAILED``,
+        x_end, t_end: state and time after the last step; n_taken: int32 global count of the
+            steps taken (history included); event: int32 (``COMPLETED``, ``ORACLE_FAILED``,
             ``NONFINITE``).
     """
 
@@ -134,6 +137,8 @@ class CoupledTrajectory:
     F_jet_B: jax.Array
     M_jet_B: jax.Array
     x_end: State
+    t_end: jax.Array
+    n_taken: jax.Array
     event: jax.Array
 
 
@@ -151,30 +156,67 @@ def _where(c, a, b):
     return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
 
 
-@functools.partial(jax.jit, static_argnames=("n_steps", "n_hist"))
-def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
-    cp = coupling
-    k, jets = cp.k, cp.jets
-    nj = 0 if jets is None else jets.n
-    dt = jnp.asarray(dt, float)
-    t_start = t0 - n_hist * dt
-    first = x0 if n_hist == 0 else jax.tree.map(lambda a: a[0], hist_x)
-    # the prescribed state at index n + 1 of each forced step: hist[1:], then x0 (also the
-    # unused filler of the free steps)
-    fill = jax.tree.map(lambda a: jnp.broadcast_to(a, (n_steps + 1,) + a.shape), x0)
-    forced_next = fill if n_hist == 0 else jax.tree.map(
-        lambda h, f: jnp.concatenate([h[1:], f]), hist_x, fill)
-    forced_next = jax.tree.map(lambda a: a[: n_hist + n_steps], forced_next)
+class CoupledCarry(NamedTuple):
+    """What one step of the coupled driver hands to the next (the scan's carry).
 
-    def air(x, t):
-        return air_data(model, x, t, model.rates)
+    A chunked run (:func:`advance`) starts from the carry where the previous chunk ended, so
+    it is the same arithmetic as one uninterrupted run; :mod:`sixdof_jax.cfd.runlog` writes it
+    at each checkpoint (JSON floats, exact) so that a resume restores it.
+    """
 
-    a0 = air(first, t_start).air
+    x_prev: State  #: X(t_{n−1}): the start of the interval the substeps interpolate
+    x: State  #: X(t_n): the state the next request is for
+    t: jax.Array  #: t_n [s] (carried, not recomputed)
+    n: jax.Array  #: int32 global request index (history steps included)
+    acc_a: tuple  #: (a_I, ω̇_B) at X(t_{n−1}): the quintic's start acceleration
+    p0: jax.Array  #: (n_jets,) plenum pressures after the last substep [Pa]
+    C_prev: jax.Array  #: (6,) the previous request's coefficients
+    extra_prev: tuple  #: (F_B, M_B) the jets' own load of the previous step
+    done: jax.Array  #: bool, the run stopped
+    event: jax.Array  #: int32 ``COMPLETED`` | ``ORACLE_FAILED`` | ``NONFINITE``
+
+
+def _air(model, x, t):
+    return air_data(model, x, t, model.rates)
+
+
+@jax.jit
+def _start_carry(model, x0, dt, t0, coupling, hist_x):
+    cp, jets = coupling, coupling.jets
+    n_hist = 0 if hist_x is None else hist_x.r_I.shape[0]
+    t_start = t0 - n_hist * jnp.asarray(dt, float)
+    first = x0 if hist_x is None else jax.tree.map(lambda a: a[0], hist_x)
+    a0 = _air(model, first, t_start).air
     p0_init = (jnp.zeros(0) if jets is None else
-               (jnp.broadcast_to(a0.p, (nj,)) if cp.p0_init_Pa is None
+               (jnp.broadcast_to(a0.p, (jets.n,)) if cp.p0_init_Pa is None
                 else jnp.asarray(cp.p0_init_Pa, float)))
     zero3 = jnp.zeros(3)
     acc0 = end_accelerations(model, first, t_start, jnp.zeros(6))
+    return CoupledCarry(first, first, jnp.asarray(t_start, float), jnp.int32(0), acc0,
+                        p0_init, jnp.zeros(6), (zero3, zero3), jnp.asarray(False),
+                        jnp.int32(COMPLETED))
+
+
+def _forced_inputs(x0, hist_x, start: int, n: int):
+    """The prescribed state after each of requests ``start .. start+n−1``: history ``i+1`` while
+    in the history, then X(t0) (also the unused filler of the free steps)."""
+    ext = jax.tree.map(lambda a: a[None], x0) if hist_x is None else jax.tree.map(
+        lambda h, a: jnp.concatenate([h, a[None]]), hist_x, x0)
+    n_hist = ext.r_I.shape[0] - 1
+    idx = np.minimum(np.arange(start, start + n) + 1, n_hist)
+    return jax.tree.map(lambda a: a[idx], ext)
+
+
+@functools.partial(jax.jit, static_argnames=("n_hist",))
+def _run(model, dt, coupling, carry0, forced_next, *, n_hist):
+    cp = coupling
+    k, jets = cp.k, cp.jets
+    dt = jnp.asarray(dt, float)
+
+    def air(x, t):
+        return _air(model, x, t)
+
+    zero3 = jnp.zeros(3)
 
     def body(carry, xs_in):
         x_prev, x, t, n, acc_a, p0, C_prev, extra_prev, done, event = carry
@@ -236,19 +278,76 @@ def _run(model, x0, dt, t0, coupling, hist_x, *, n_steps, n_hist):
         go = ~done & ~stop
         out = (t, x, res.C, res.status, n < n_hist, ~done, p_sub, PR, TR, T_nd, extra[0],
                extra[1])
-        carry = (_where(go, x, x_prev), _where(go, x1, x), jnp.where(go, t + dt, t),
-                 n + go.astype(jnp.int32), _where(go, acc_next, acc_a), jnp.where(go, p0_new, p0),
-                 jnp.where(go, res.C, C_prev), _where(go, extra, extra_prev), done | stop,
-                 jnp.where(stop, new_event, event).astype(jnp.int32))
+        carry = CoupledCarry(
+            _where(go, x, x_prev), _where(go, x1, x), jnp.where(go, t + dt, t),
+            n + go.astype(jnp.int32), _where(go, acc_next, acc_a), jnp.where(go, p0_new, p0),
+            jnp.where(go, res.C, C_prev), _where(go, extra, extra_prev), done | stop,
+            jnp.where(stop, new_event, event).astype(jnp.int32))
         return carry, out
 
-    carry0 = (first, first, jnp.asarray(t_start, float), jnp.int32(0), acc0, p0_init,
-              jnp.zeros(6), (zero3, zero3), jnp.asarray(False), jnp.int32(COMPLETED))
     carry, out = jax.lax.scan(body, carry0, forced_next)
     t, x, C, st, forced, valid, p_sub, PR, TR, T_nd, Fj, Mj = out
     return CoupledTrajectory(t=t, x=x, C=C, status=st, forced=forced, valid=valid, p0=p_sub,
-                             PR=PR, TR=TR, T_nd=T_nd, F_jet_B=Fj, M_jet_B=Mj, x_end=carry[1],
-                             event=carry[9])
+                             PR=PR, TR=TR, T_nd=T_nd, F_jet_B=Fj, M_jet_B=Mj, x_end=carry.x,
+                             t_end=carry.t, n_taken=carry.n, event=carry.event), carry
+
+
+def _checked(model, x0: State, t0, coupling: Coupling) -> Coupling:
+    """Validate the settings; fill in the default frame reference from X(t0)."""
+    cp = coupling
+    if not isinstance(cp, Coupling):
+        raise ValueError(f"coupling must be a sixdof_jax.cfd.coupled.Coupling, got "
+                         f"{type(cp).__name__}")
+    if cp.order not in ORDERS:
+        raise ValueError(f"coupling.order={cp.order!r} is not one of {ORDERS}")
+    if cp.freeze not in FREEZES:
+        raise ValueError(f"coupling.freeze={cp.freeze!r} is not one of {FREEZES}")
+    if not (isinstance(cp.k, int) and cp.k >= 1):
+        raise ValueError(f"coupling.k must be a positive int (substeps per step), got {cp.k!r}")
+    if cp.jets is not None and (cp.controller is None) == (cp.control_fn is None):
+        raise ValueError("coupling.jets needs exactly one of controller (a jets.Schedule) and "
+                         "control_fn (a function (t, x) -> (p0_cmd, T0_cmd))")
+    if not x0.uses_quaternion:
+        raise ValueError("propagate_coupled needs a quaternion state (attitude = 'quaternion')")
+    if cp.ref is None:
+        a = air_data(model, x0, t0, model.rates).fc.a
+        cp = dataclasses.replace(cp, ref=make_reference(
+            model.planet, x0, t0, r_cg_F=jnp.zeros(3), L_grid=1.0, L_ref=model.vehicle.L_m,
+            a_ref=a))
+    return cp
+
+
+def _n_hist(history) -> int:
+    return 0 if history is None else int(history.r_I.shape[0])
+
+
+def start(model, x0: State, *, dt, t0=0.0, coupling: Coupling, history=None):
+    """The settings (frame reference filled in) and the carry before the first request.
+
+    Returns:
+        ``(coupling, carry)``: the :class:`Coupling` to pass to :func:`advance` and the
+        :class:`CoupledCarry` at the first state (the history's first, or X(t0)).
+    """
+    cp = _checked(model, x0, t0, coupling)
+    return cp, _start_carry(model, x0, dt, jnp.asarray(t0, float), cp, history)
+
+
+def advance(model, carry: CoupledCarry, *, dt, n_steps: int, coupling: Coupling, x0: State,
+            history=None):
+    """``n_steps`` requests of the coupled driver from ``carry`` (a chunk of a longer run).
+
+    ``coupling`` is the one :func:`start` returned; ``x0`` and ``history`` are the run's (they
+    prescribe the forced steps). Chunks in sequence are the same arithmetic as one
+    :func:`propagate_coupled` call of their total length, history boundaries included.
+
+    Returns:
+        ``(trajectory, carry)``: the chunk's :class:`CoupledTrajectory` and its final carry.
+    """
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
+    n_hist = _n_hist(history)
+    forced = _forced_inputs(x0, history, int(carry.n), n_steps)
+    return _run(model, dt, coupling, carry, forced, n_hist=n_hist)
 
 
 def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: Coupling,
@@ -267,33 +366,32 @@ def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: C
             (n_hist,) axis at ``t0 − n_hist Δt … t0 − Δt``.
 
     Returns:
-        A :class:`CoupledTrajectory` with ``n_hist + n_steps`` samples.
+        A :class:`CoupledTrajectory` with ``n_hist + n_steps`` samples. (The same run in
+        chunks with a durable log: :func:`sixdof_jax.cfd.runlog.run_coupled`.)
 
     Raises:
         ValueError: a bad order, freeze, k, step count, or jets without a controller.
     """
-    cp = coupling
-    if cp.order not in ORDERS:
-        raise ValueError(f"coupling.order={cp.order!r} is not one of {ORDERS}")
-    if cp.freeze not in FREEZES:
-        raise ValueError(f"coupling.freeze={cp.freeze!r} is not one of {FREEZES}")
-    if not (isinstance(cp.k, int) and cp.k >= 1):
-        raise ValueError(f"coupling.k must be a positive int (substeps per step), got {cp.k!r}")
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
-    if cp.jets is not None and (cp.controller is None) == (cp.control_fn is None):
-        raise ValueError("coupling.jets needs exactly one of controller (a jets.Schedule) and "
-                         "control_fn (a function (t, x) -> (p0_cmd, T0_cmd))")
-    if not x0.uses_quaternion:
-        raise ValueError("propagate_coupled needs a quaternion state (attitude = 'quaternion')")
-    if cp.ref is None:
-        a = air_data(model, x0, t0, model.rates).fc.a
-        cp = dataclasses.replace(cp, ref=make_reference(
-            model.planet, x0, t0, r_cg_F=jnp.zeros(3), L_grid=1.0, L_ref=model.vehicle.L_m,
-            a_ref=a))
-    n_hist = 0 if history is None else int(history.r_I.shape[0])
-    return _run(model, x0, dt, jnp.asarray(t0, float), cp, history, n_steps=n_steps,
-                n_hist=n_hist)
+    cp, carry = start(model, x0, dt=dt, t0=t0, coupling=coupling, history=history)
+    tr, _ = advance(model, carry, dt=dt, n_steps=_n_hist(history) + n_steps, coupling=cp,
+                    x0=x0, history=history)
+    return tr
+
+
+def as_trajectory(tr: CoupledTrajectory):
+    """A :class:`~sixdof_jax.core.integrate.Trajectory` view of a coupled run, for the outputs
+    of :mod:`sixdof_jax.io.outputs`: one sample per request (the history's included), with its
+    coefficients and status; ``n_steps`` counts the steps taken (history included), ``t_end``,
+    ``x_end`` are the state after the last one."""
+    from sixdof_jax.core.integrate import Trajectory
+
+    valid = jnp.asarray(tr.valid, bool)
+    n_oor = jnp.sum((tr.status == 1) & valid).astype(jnp.int32)
+    return Trajectory(t=tr.t, x=tr.x, C=tr.C, aero_status=tr.status, valid=valid,
+                      status=tr.event, t_event=tr.t_end, t_end=tr.t_end, x_end=tr.x_end,
+                      n_steps=tr.n_taken, n_out_of_range=n_oor, x_event=tr.x_end)
 
 
 # CoupledPose starts with CFDPose's fields, in its order (built as CoupledPose(*pose, ...))

@@ -13,6 +13,17 @@ After a crash, ``run_coupled(..., resume=True)`` (``sixdof run CASE --resume RUN
 oracle from its last checkpoint c, replays steps c+1 .. n_last against the log (the replayed
 states are compared with the logged ones; their largest difference is reported) and continues.
 At most the step in progress at the crash is lost. Settings are in ``RUN/run.json``.
+
+With ``coupling=`` (and/or ``history=``) the chunks are the coupled driver's
+(:func:`sixdof_jax.cfd.coupled.advance`: substeps, jets, the startup history) instead of
+``propagate``: a log line per request (``step`` is the global request index, history included,
+with ``forced``), and the driver's carry (:class:`~sixdof_jax.cfd.coupled.CoupledCarry`: the
+previous state, plenum pressures, previous coefficients and jet load, the quintic's end
+acceleration, the step counter) written at step 0 and at each checkpoint to
+``RUN/carries.jsonl`` (JSON floats, which read back bit for bit; no pickle). A resume restores
+the oracle and the carry of the same checkpoint, so it continues the same arithmetic, also in
+the middle of the history. The oracle gets the global step index from the driver
+(``step_offset`` 0).
 """
 
 from __future__ import annotations
@@ -34,13 +45,14 @@ from sixdof_jax.core.events import COMPLETED, EVENTS, FINAL_TIME, GROUND_IMPACT,
 from sixdof_jax.core.integrate import Trajectory, propagate
 from sixdof_jax.core.state import State
 
-__all__ = ["CoupledResult", "run_coupled", "read_log", "RUN_FILE", "STEPS_FILE",
-           "CHECKPOINTS_FILE"]
+__all__ = ["CoupledResult", "run_coupled", "read_log", "carry_to_json", "carry_from_json",
+           "RUN_FILE", "STEPS_FILE", "CHECKPOINTS_FILE", "CARRIES_FILE"]
 
 RUN_FILE, STEPS_FILE, CHECKPOINTS_FILE = "run.json", "steps.jsonl", "checkpoints.jsonl"
+CARRIES_FILE = "carries.jsonl"
 _LEAVES = ("r_I", "v_B", "att", "omega_B")
 _SETTINGS = ("dt", "n_steps", "chunk_steps", "checkpoint_every", "t0", "scheme", "t_final",
-             "stop_alt_m")
+             "stop_alt_m", "coupled")
 
 
 class CoupledResult(NamedTuple):
@@ -71,8 +83,10 @@ def _oracle_of(model):
     return cbs[0].oracle
 
 
-def _row(step, t, x, C, status, diag) -> str:
+def _row(step, t, x, C, status, diag, forced=None) -> str:
     row = {"step": int(step), "t": float(t)}
+    if forced is not None:
+        row["forced"] = bool(forced)
     row.update({k: np.asarray(getattr(x, k), float).tolist() for k in _LEAVES})
     row["C"] = [None if not math.isfinite(c) else c for c in np.asarray(C, float).tolist()]
     row["aero_status"] = int(status)
@@ -134,10 +148,55 @@ def _trajectory(rows, status, t_event) -> Trajectory:
                       n_steps=jnp.int32(rows[-1]["step"]), n_out_of_range=jnp.int32(n_oor))
 
 
+def carry_to_json(carry) -> dict:
+    """The coupled driver's carry as JSON-ready data: ``{leaf path: {shape, dtype, data}}``
+    (floats written by ``repr``, so they read back exactly)."""
+    out = {}
+    for path, v in jax.tree_util.tree_flatten_with_path(carry)[0]:
+        a = np.asarray(v)
+        out[jax.tree_util.keystr(path)] = {"shape": list(a.shape), "dtype": str(a.dtype),
+                                           "data": a.ravel().tolist()}
+    return out
+
+
+def carry_from_json(obj: dict, template):
+    """The carry written by :func:`carry_to_json`, in the structure of ``template`` (a carry of
+    the same run). Raises ValueError when the leaves do not match (another run's carry)."""
+    paths, treedef = jax.tree_util.tree_flatten_with_path(template)
+    names = [jax.tree_util.keystr(p) for p, _ in paths]
+    if sorted(names) != sorted(obj):
+        raise ValueError(f"the saved carry does not fit this run: leaves {sorted(obj)}, "
+                         f"expected {sorted(names)}")
+    leaves = []
+    for name, (_, ref) in zip(names, paths):
+        rec = obj[name]
+        a = np.asarray(rec["data"], dtype=rec["dtype"]).reshape(rec["shape"])
+        if a.shape != np.shape(ref):
+            raise ValueError(f"the saved carry's {name} has shape {a.shape}, this run's "
+                             f"{np.shape(ref)}")
+        leaves.append(jnp.asarray(a))
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+def _coupled_settings(coupling, history, x0) -> dict:
+    """What a coupled run's resume must agree on (beyond the step settings)."""
+    import hashlib
+
+    n_hist = 0 if history is None else int(history.r_I.shape[0])
+    h = hashlib.sha256()
+    for a in jax.tree.leaves(history) if history is not None else []:
+        h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
+    cp = coupling
+    return {"k": cp.k, "order": cp.order, "freeze": cp.freeze,
+            "n_jets": 0 if cp.jets is None else int(cp.jets.n), "n_hist": n_hist,
+            "history_sha256": h.hexdigest() if n_hist else None,
+            "x0": {k: np.asarray(getattr(x0, k), float).tolist() for k in _LEAVES}}
+
+
 def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_steps: int = 50,
                 checkpoint_every: int | None = None, t0: float = 0.0, scheme: str = "frozen",
                 t_final=None, stop_alt_m=None, resume: bool = False,
-                on_chunk=None, server=None) -> CoupledResult:
+                on_chunk=None, server=None, coupling=None, history=None) -> CoupledResult:
     """Propagate against a (stateful) oracle with a durable log and checkpoints.
 
     Arguments:
@@ -155,6 +214,12 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         server: the :class:`oracles.coordinator.ServerProcess` serving the oracle, if any: when
             the oracle fails and the process is dead, its report (exit status, last log lines)
             goes into the result.
+        coupling: a :class:`~sixdof_jax.cfd.coupled.Coupling`: drive the coupled driver
+            (substeps, jets) instead of ``propagate`` (module docstring); ``n_steps`` are then
+            free-flight steps after the history, ``x0`` is needed on resume too (the same),
+            and ``scheme``, ``t_final``, ``stop_alt_m`` do not apply.
+        history: the startup history's states (:func:`sixdof_jax.cfd.startup.history`) for the
+            coupled driver (implies ``coupling=Coupling()`` if that is not given).
 
     Returns:
         A :class:`CoupledResult`.
@@ -170,12 +235,23 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
     if checkpoint_every % chunk_steps:
         raise ValueError(f"checkpoint_every={checkpoint_every} is not a multiple of "
                          f"chunk_steps={chunk_steps}")
+    coupled = coupling is not None or history is not None
+    if coupled:
+        from sixdof_jax.cfd import coupled as _cd
+
+        coupling = _cd.Coupling() if coupling is None else coupling
+        if scheme != "frozen" or t_final is not None or stop_alt_m is not None:
+            raise ValueError("the coupled driver (coupling=/history=) runs a fixed number of "
+                             "frozen steps: scheme must be 'frozen' and t_final, stop_alt_m "
+                             f"None; got scheme={scheme!r}, t_final={t_final!r}, "
+                             f"stop_alt_m={stop_alt_m!r}")
     oracle = _oracle_of(model)
     can_checkpoint = checkpoint_every > 0 and bool(getattr(
         oracle, "can_checkpoint", callable(getattr(oracle, "checkpoint", None))))
     settings = dict(dt=float(dt), n_steps=int(n_steps), chunk_steps=int(chunk_steps),
                     checkpoint_every=checkpoint_every, t0=float(t0), scheme=scheme,
-                    t_final=t_final, stop_alt_m=stop_alt_m)
+                    t_final=t_final, stop_alt_m=stop_alt_m,
+                    coupled=_coupled_settings(coupling, history, x0) if coupled else None)
     steps_path, ck_path = run_dir / STEPS_FILE, run_dir / CHECKPOINTS_FILE
     logged: list[dict] = []
     resumed_from = None
@@ -193,26 +269,35 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         logged = read_log(run_dir)
         if not logged:
             raise ValueError(f"cannot resume from {str(run_dir)!r}: {STEPS_FILE} holds no step")
-        cks = [c for c in _read_jsonl(ck_path, repair=True) if c["step"] <= logged[-1]["step"]]
+        # a coupled log's rows are requests: a checkpoint at k follows row k - 1
+        last = logged[-1]["step"] + (1 if coupled else 0)
+        cks = [c for c in _read_jsonl(ck_path, repair=True) if c["step"] <= last]
         if cks and can_checkpoint:
             resumed_from = cks[-1]["step"]
             oracle.restore(cks[-1]["tag"])
         else:
             resumed_from = 0  # no checkpoint: the oracle starts afresh from step 0
-        start = logged[resumed_from]
-        assert start["step"] == resumed_from
-        x, t, k = _state(start), float(start["t"]), resumed_from
+        if not coupled:
+            start = logged[resumed_from]
+            assert start["step"] == resumed_from
+            x, t, k = _state(start), float(start["t"]), resumed_from
     else:
         run_dir.mkdir(parents=True, exist_ok=True)
-        for p in (steps_path, ck_path):
+        for p in (steps_path, ck_path, run_dir / CARRIES_FILE):
             if p.exists():
                 raise ValueError(f"{str(p)!r} exists: resume that run or use a new directory")
         (run_dir / RUN_FILE).write_text(json.dumps(settings, indent=1))
         x, t, k = x0, float(t0), 0
     n_logged = logged[-1]["step"] if logged else -1
     replay_diff, n_replayed = None, 0
-    status, t_event = COMPLETED, t
     ck_error = None
+    if coupled:
+        return _driver(model, oracle, x0, run_dir, dt=dt, n_steps=n_steps,
+                       chunk_steps=chunk_steps, checkpoint_every=checkpoint_every, t0=t0,
+                       coupling=coupling, history=history, resumed_from=resumed_from,
+                       logged=logged, can_checkpoint=can_checkpoint, on_chunk=on_chunk,
+                       server=server)
+    status, t_event = COMPLETED, t
     while k < n_steps:
         n = min(chunk_steps, n_steps - k)
         oracle.step_offset = k
@@ -256,6 +341,19 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
                 status = ORACLE_FAILED
                 break
             _append(ck_path, [json.dumps({"step": k, "tag": tag, "t": t})])
+    errors, report = _errors_and_report(model, status, ck_error, server)
+    rows = read_log(run_dir)
+    if status == COMPLETED and t_final is not None and rows and rows[-1]["t"] >= t_final:
+        status = FINAL_TIME
+    if status not in (GROUND_IMPACT,):
+        t_event = rows[-1]["t"]
+    return CoupledResult(trajectory=_trajectory(rows, status, t_event), event=EVENTS[status],
+                         errors=errors, resumed_from=resumed_from, replay_max_diff=replay_diff,
+                         n_replayed=n_replayed, server_report=report)
+
+
+def _errors_and_report(model, status, ck_error, server):
+    """The oracle's error records of a failed run, and the dead server's report if any."""
     errors = oracle_errors(model) if EVENTS[status] == "oracle_failed" else []
     if ck_error is not None:
         errors.append(ck_error)
@@ -271,11 +369,81 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
             server.check()
         except Exception as e:  # noqa: BLE001 - ServerDied: reported, not raised
             report = str(e)
+    return errors, report
+
+
+def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_every, t0,
+            coupling, history, resumed_from, logged, can_checkpoint, on_chunk, server):
+    """The chunk loop of :func:`run_coupled` with the coupled driver (module docstring)."""
+    from sixdof_jax.cfd import coupled as _cd
+
+    carries_path, steps_path = run_dir / CARRIES_FILE, run_dir / STEPS_FILE
+    ck_path = run_dir / CHECKPOINTS_FILE
+    cp, carry = _cd.start(model, x0, dt=dt, t0=t0, coupling=coupling, history=history)
+    n_total = (0 if history is None else int(history.r_I.shape[0])) + n_steps
+    if resumed_from is None:
+        _append(carries_path, [json.dumps({"step": 0, "carry": carry_to_json(carry)})])
+    else:
+        saved = {c["step"]: c["carry"] for c in _read_jsonl(carries_path, repair=True)}
+        if resumed_from not in saved:
+            raise ValueError(f"cannot resume from {str(run_dir)!r}: {CARRIES_FILE} has no "
+                             f"carry for step {resumed_from}")
+        carry = carry_from_json(saved[resumed_from], carry)
+    ck_steps = {c["step"] for c in _read_jsonl(ck_path)}
+    n_logged = logged[-1]["step"] if logged else -1
+    replay_diff, n_replayed, ck_error = None, 0, None
+    oracle.step_offset = 0  # the driver sends the global request index itself
+    k = int(carry.n)
+    while k < n_total and not bool(carry.done):
+        n = min(chunk_steps, n_total - k)
+        clear_oracle_errors(model)
+        tr, carry = _cd.advance(model, carry, dt=dt, n_steps=n, coupling=cp, x0=x0,
+                                history=history)
+        tr, carry = jax.device_get((tr, carry))
+        diags = getattr(oracle, "diagnostics", {})
+        lines = []
+        for i in range(int(np.sum(tr.valid))):
+            xi, step = jax.tree.map(lambda a: a[i], tr.x), k + i
+            if step <= n_logged:  # replayed: compare with the log instead of writing it again
+                ref = logged[step]
+                d = max(float(np.max(np.abs(np.asarray(getattr(xi, f)) - np.asarray(ref[f]))))
+                        for f in _LEAVES)
+                replay_diff = d if replay_diff is None else max(replay_diff, d)
+                n_replayed += 1
+                if ref["aero_status"] != STATUS_FAILED:
+                    continue
+            lines.append(_row(step, tr.t[i], xi, tr.C[i], tr.status[i], diags.get(step, {}),
+                              forced=tr.forced[i]))
+        _append(steps_path, lines)
+        k = int(carry.n)
+        if on_chunk is not None:
+            on_chunk(k)
+        if bool(carry.done):
+            break
+        if can_checkpoint and k % checkpoint_every == 0 and k not in ck_steps:
+            tag = f"step{k:09d}"
+            try:
+                oracle.checkpoint(tag)
+            except Exception as e:  # noqa: BLE001 - the server died between two chunks
+                ck_error = OracleError(k, float(carry.t), type(e).__name__,
+                                       f"checkpoint failed: {e}")
+                break
+            # the carry before the checkpoint record: a recorded checkpoint always has one
+            _append(carries_path, [json.dumps({"step": k, "carry": carry_to_json(carry)})])
+            _append(ck_path, [json.dumps({"step": k, "tag": tag, "t": float(carry.t)})])
+            ck_steps.add(k)
+    status = ORACLE_FAILED if ck_error is not None else int(carry.event)
+    errors, report = _errors_and_report(model, status, ck_error, server)
     rows = read_log(run_dir)
-    if status == COMPLETED and t_final is not None and rows and rows[-1]["t"] >= t_final:
-        status = FINAL_TIME
-    if status not in (GROUND_IMPACT,):
-        t_event = rows[-1]["t"]
-    return CoupledResult(trajectory=_trajectory(rows, status, t_event), event=EVENTS[status],
-                         errors=errors, resumed_from=resumed_from, replay_max_diff=replay_diff,
+    x = State(**{f: jnp.asarray([r[f] for r in rows], dtype=float) for f in _LEAVES})
+    st = jnp.asarray([r["aero_status"] for r in rows], dtype=jnp.int32)
+    C = jnp.asarray([[math.nan if c is None else c for c in r["C"]] for r in rows], dtype=float)
+    t_end = jnp.asarray(carry.t, float)
+    traj = Trajectory(t=jnp.asarray([r["t"] for r in rows], dtype=float), x=x, C=C,
+                      aero_status=st, valid=jnp.ones(len(rows), bool), status=jnp.int32(status),
+                      t_event=t_end, t_end=t_end, x_end=carry.x, n_steps=jnp.int32(carry.n),
+                      n_out_of_range=jnp.int32(int(np.sum(np.asarray(st) == 1))),
+                      x_event=carry.x)
+    return CoupledResult(trajectory=traj, event=EVENTS[status], errors=errors,
+                         resumed_from=resumed_from, replay_max_diff=replay_diff,
                          n_replayed=n_replayed, server_report=report)
