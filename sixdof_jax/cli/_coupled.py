@@ -1,4 +1,8 @@
-"""``sixdof run CASE --oracle tcp://HOST:PORT [--resume DIR]``: the coupled-run part of ``run``."""
+"""``sixdof run CASE --oracle tcp://HOST:PORT [--resume DIR]``: the coupled-run part of ``run``.
+
+A case with ``[coupling]``/``[startup]`` runs the coupled driver (substeps, jets, the startup
+history) against the server; other cases the plain propagator (sixdof_jax/cfd/runlog.py).
+"""
 
 from __future__ import annotations
 
@@ -27,11 +31,18 @@ def run_remote(case, args):
         return 1
     model = dataclasses.replace(case.model, aero=Callback(oracle))
     run_dir = args.resume or (args.out / "coupled")
+    kw = {}
+    if case.is_coupled:  # [coupling]/[startup]: the coupled driver, the history from the case
+        from sixdof_jax.io.coupling import case_coupling, case_history
+
+        kw = dict(coupling=case_coupling(case), history=case_history(case), scheme="frozen",
+                  t_final=None, stop_alt_m=None)
+    else:
+        kw = dict(scheme=case.scheme, t_final=case.t_final, stop_alt_m=case.stop_alt_m)
     try:
         res = run_coupled(model, case.x0, run_dir, dt=case.dt, n_steps=case.n_steps,
                           chunk_steps=args.chunk_steps, checkpoint_every=args.checkpoint_every,
-                          t0=case.t0, scheme=case.scheme, t_final=case.t_final,
-                          stop_alt_m=case.stop_alt_m, resume=args.resume is not None)
+                          t0=case.t0, resume=args.resume is not None, **kw)
     except (ValueError, ServerGone, WireError) as e:
         _err(str(e))
         return 1

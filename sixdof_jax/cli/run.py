@@ -92,6 +92,13 @@ def main(args) -> int:
           f"{wall:.2f} s wall (compile included)")
     print(f"  final: lat {f['lat_deg']:.6f} deg, lon {f['lon_deg']:.6f} deg, "
           f"alt {f['alt_m']:.3f} m; Earth-relative speed {speed:.3f} m/s, Mach {f['mach']:.3f}")
+    if case.is_coupled:
+        cp = case.coupling
+        n_hist = 0 if case.startup is None else case.startup.n_hist
+        print(f"  coupled driver: k = {1 if cp is None else cp.k} substeps per step, "
+              f"{'cubic' if cp is None else cp.order} substep curves, "
+              f"{0 if cp is None or cp.jets is None else cp.jets.n} jets, {n_hist} startup "
+              f"history steps before t0 (the samples include them)")
     if summ["n_out_of_range"]:
         print(f"  warning: {summ['n_out_of_range']} steps evaluated the aero outside its range")
     print("  wrote " + ", ".join(str(p) for p in written))

@@ -19,12 +19,13 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from sixdof_jax.core.integrate import Trajectory, propagate
 from sixdof_jax.core.model import Model
 from sixdof_jax.core.state import State
 from sixdof_jax.io import builders
+from sixdof_jax.io import coupling as _coupling
 from sixdof_jax.io.reader import CaseError, Table, hint, typename
 
 __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_path",
@@ -32,7 +33,8 @@ __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_pa
 
 TABLES = ("vehicle", "planet", "atmosphere", "wind", "aero", "initial", "integration",
           "dispersions",  # [dispersions]: read by sixdof_jax.batch.dispersions (Monte Carlo)
-          "fit")  # [fit]: sixdof_jax/estimate/config.py (ignored by runs)
+          "fit",  # [fit]: sixdof_jax/estimate/config.py (ignored by runs)
+          "coupling", "startup")  # the coupled driver: sixdof_jax/io/coupling.py
 
 
 class Case(NamedTuple):
@@ -51,6 +53,15 @@ class Case(NamedTuple):
     t0: float = 0.0  #: epoch offset of the start [s]
     path: str | None = None  #: the file it came from
     freeze: str = "coefficients"  #: what a frozen step holds: "coefficients" | "loads"
+    #: ``[coupling]``: a :class:`~sixdof_jax.cfd.coupled.Coupling`, or None
+    coupling: Any = None
+    #: ``[startup]``: a :class:`~sixdof_jax.io.coupling.StartupSpec`, or None
+    startup: Any = None
+
+    @property
+    def is_coupled(self) -> bool:
+        """Run by the coupled driver (the case has ``[coupling]`` or ``[startup]``)."""
+        return self.coupling is not None or self.startup is not None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -185,15 +196,40 @@ def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
     model = Model(vehicle=vehicle, planet=planet, atmosphere=atmosphere, wind=wind, aero=aero,
                   rates=rates)
     x0 = builders.initial(tables["initial"], planet, integ)
+    cp = spec = None
+    given = [f"[{t}]" for t in ("coupling", "startup") if t in data]
+    if given:
+        _coupling.check_integration(tables["integration"], integ, " and ".join(given))
+    if "coupling" in data:
+        cp, aero = _coupling.coupling(tables["coupling"], freeze_default=integ["freeze"],
+                                      model=model, x0=x0, t0=integ["t0"])
+        model = Model(vehicle=vehicle, planet=planet, atmosphere=atmosphere, wind=wind,
+                      aero=aero, rates=rates)
+    if "startup" in data:
+        spec = _coupling.startup(tables["startup"], dt=integ["dt"])
     return Case(name=case_name, description=description, model=model, x0=x0, dt=integ["dt"],
                 n_steps=integ["n_steps"], save_every=integ["save_every"],
                 scheme=integ["scheme"], t_final=integ["t_final"],
                 stop_alt_m=integ["stop_alt_m"], t0=integ["t0"], path=path,
-                freeze=integ["freeze"])
+                freeze=integ["freeze"], coupling=cp, startup=spec)
 
 
 def run_case(case: Case, progress: bool = False) -> Trajectory:
-    """Propagate a loaded case (:func:`sixdof_jax.core.integrate.propagate` with its settings)."""
+    """Propagate a loaded case (:func:`sixdof_jax.core.integrate.propagate` with its settings).
+
+    A case with ``[coupling]`` or ``[startup]`` runs the coupled driver
+    (:func:`sixdof_jax.cfd.coupled.propagate_coupled`, its own aero model as the oracle, the
+    startup history computed here); the result is its
+    :func:`~sixdof_jax.cfd.coupled.as_trajectory` view (one sample per request, the history's
+    first; ``progress`` is not shown).
+    """
+    if case.is_coupled:
+        from sixdof_jax.cfd.coupled import as_trajectory, propagate_coupled
+
+        tr = propagate_coupled(case.model, case.x0, dt=case.dt, n_steps=case.n_steps,
+                               t0=case.t0, coupling=_coupling.case_coupling(case),
+                               history=_coupling.case_history(case))
+        return as_trajectory(tr)
     return propagate(
         case.model, case.x0, dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
         t0=case.t0, scheme=case.scheme, t_final=case.t_final, stop_alt_m=case.stop_alt_m,
