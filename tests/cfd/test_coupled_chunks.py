@@ -17,26 +17,29 @@ import numpy as np
 import pytest
 
 import sixdof_jax  # noqa: F401  (x64)
-from sixdof_jax.aero import Surrogate
 from sixdof_jax.aero.jet_interaction import JetInteraction
 from sixdof_jax.cfd import coupled as cd
 from sixdof_jax.cfd import jets as J
 from sixdof_jax.cfd import startup
 from sixdof_jax.cfd.runlog import carry_from_json, carry_to_json
 from sixdof_jax.core.state import initial_state
-from tests.helpers import finner_vehicle, flat_model
+from tests.helpers import LinearPitchYaw, finner_vehicle, flat_model
 
 DT, K, N_HIST, N_FREE, CHUNK = 4e-4, 2, 4, 5, 3  # history rows 0-3 cross the boundary at 3
 
 
-def _setup():
+@pytest.fixture(scope="module")
+def flight():
     veh = finner_vehicle()
     jets = J.Jets.create(r_B=[[-0.1, 0.0, 0.015]], d_B=[[0.0, 0.0, 1.0]], A_t_m2=2e-6,
                          p0_ref_Pa=2.0e6, T0_ref_K=300.0, k_up_Pa_s=2.0e9, k_down_Pa_s=4.0e9)
     # on from t = -2.7 Δt (inside the history) to 1.3 Δt: the plenum is ramping up across the
     # chunk boundary (requests 2 | 3) and down in free flight
     sched = J.Schedule(t_s=jnp.array([-2.7 * DT, 1.3 * DT]), levels=jnp.array([[1.0], [0.0]]))
-    aero = JetInteraction(inner=Surrogate.default("anf"), jets=jets, K_F=jnp.asarray(1.5),
+    # a state-dependent aero model (cheap to compile) plus the jet interaction, which reads the
+    # substep plenum state the driver sends
+    aero = JetInteraction(inner=LinearPitchYaw(C_A=0.3, C_Na=10.0, C_ma=-20.0, C_mq=-200.0),
+                          jets=jets, K_F=jnp.asarray(1.5),
                           K_M=jnp.asarray(2.0), S_m2=veh.S_m2, L_axes_m=veh.L_axes_m)
     model = flat_model(aero, vehicle=veh)
     x0 = initial_state(model.planet, lat=0.0, lon=0.0, alt=0.0, v_NED=[680.0, 0, 0],
@@ -46,8 +49,8 @@ def _setup():
 
 
 @pytest.mark.parametrize("order", ["cubic", "quintic"])
-def test_chunked_run_equals_one_call(order):
-    model, x0, hist, jets, sched = _setup()
+def test_chunked_run_equals_one_call(order, flight):
+    model, x0, hist, jets, sched = flight
     cp = cd.Coupling(k=K, order=order, jets=jets, controller=sched)
     one = cd.propagate_coupled(model, x0, dt=DT, n_steps=N_FREE, coupling=cp, history=hist)
     assert int(one.event) == 0 and bool(np.all(one.valid))
@@ -85,8 +88,8 @@ def test_chunked_run_equals_one_call(order):
     assert float(parts[-1].t_end) == float(one.t_end) and int(parts[-1].n_taken) == total
 
 
-def test_carry_from_another_run_is_refused():
-    model, x0, hist, jets, sched = _setup()
+def test_carry_from_another_run_is_refused(flight):
+    model, x0, hist, jets, sched = flight
     _, with_jet = cd.start(model, x0, dt=DT, coupling=cd.Coupling(
         k=K, jets=jets, controller=sched), history=hist)
     _, no_jet = cd.start(model, x0, dt=DT, coupling=cd.Coupling(k=K), history=hist)
