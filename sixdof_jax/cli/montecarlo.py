@@ -66,6 +66,10 @@ def main(args) -> int:
     except CaseError as e:
         _err(str(e))
         return 2
+    if case.is_coupled:  # the batch runs the plain propagator: refuse rather than ignore
+        _err(f"case {case.name!r} has [coupling]/[startup] (the coupled driver); sixdof "
+             f"montecarlo runs the plain propagator only: remove those tables to disperse it")
+        return 2
     if not dispersions:
         _err(f"case {case.name!r} has no [dispersions] table: nothing to disperse "
              f"(docs/montecarlo.md)")

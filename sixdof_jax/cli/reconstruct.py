@@ -33,6 +33,9 @@ def main(args) -> int:
 
     try:
         case, settings = load_fit_case(args.case)
+        if case.is_coupled:  # the fit runs the plain propagator: refuse rather than ignore
+            raise CaseError(f"case {case.name!r} has [coupling]/[startup] (the coupled "
+                            f"driver); sixdof reconstruct fits with the plain propagator only")
         shots = [read_range_csv(p) for p in args.data]
         res = fit(case.model, shots, settings)
     except (CaseError, RangeDataError, FitError, ParameterError) as e:
