@@ -193,6 +193,16 @@ def _coupled_settings(coupling, history, x0) -> dict:
             "x0": {k: np.asarray(getattr(x0, k), float).tolist() for k in _LEAVES}}
 
 
+def _differs(key, was, now) -> str:
+    if key == "coupled" and (was is None or now is None):
+        return ("the logged run was a coupled-driver run (coupling=/history=), this one is not"
+                if now is None else "the logged run was not a coupled-driver run, this one is")
+    if isinstance(was, dict) and isinstance(now, dict):
+        sub = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
+        return f"{key}: {', '.join(sub)} differ"
+    return f"{key} was {was!r}, now {now!r}"
+
+
 def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_steps: int = 50,
                 checkpoint_every: int | None = None, t0: float = 0.0, scheme: str = "frozen",
                 t_final=None, stop_alt_m=None, resume: bool = False,
@@ -264,7 +274,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         diff = {k: (saved.get(k), settings[k]) for k in _SETTINGS if saved.get(k) != settings[k]}
         if diff:
             raise ValueError(f"cannot resume {str(run_dir)!r} with other settings: "
-                             + ", ".join(f"{k} was {a!r}, now {b!r}" for k, (a, b) in diff.items()))
+                             + ", ".join(_differs(k, a, b) for k, (a, b) in diff.items()))
         _read_jsonl(steps_path, repair=True)  # cut a torn last line
         logged = read_log(run_dir)
         if not logged:

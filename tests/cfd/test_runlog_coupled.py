@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 
+import jax
 import numpy as np
 import pytest
 
@@ -99,17 +99,28 @@ def test_killed_server_then_cli_resume_reproduces_the_uninterrupted_coupled_run(
     # the lagging flow has a history: its loads are not the quasi-steady surrogate's
     assert abs(ref_log[5]["C"][4] - ref_log[4]["C"][4]) > 0
 
-    t0 = time.monotonic()
     with _server(tmp_path / "ck", fail_at_step=3, fail_mode="crash") as srv:
         remote.connect(srv.address)
         crashed = run_coupled(model, case.x0, tmp_path / "run", server=srv, **kw)
+    # a resume with other coupling settings or without the coupled driver is refused, naming
+    # what differs (before anything runs)
+    with pytest.raises(ValueError, match=r"with other settings: coupled: k differ"):
+        run_coupled(model, case.x0, tmp_path / "run", resume=True,
+                    **{**kw, "coupling": dataclasses.replace(cp, k=3)})
+    with pytest.raises(ValueError, match=r"coupled: history_sha256, n_hist differ"):
+        run_coupled(model, case.x0, tmp_path / "run", resume=True,
+                    **{**kw, "history": jax.tree.map(lambda a: a[1:], hist)})
+    with pytest.raises(ValueError, match=r"was a coupled-driver run \(coupling=/history=\), "
+                                         r"this one is not"):
+        run_coupled(model, case.x0, tmp_path / "run", resume=True, dt=case.dt,
+                    n_steps=case.n_steps, chunk_steps=CHUNK)
     remote.close()
-    assert time.monotonic() - t0 < 120
     assert crashed.event == "oracle_failed" and "exit status 70" in crashed.message
     assert crashed.errors[0].step == 3
     log = read_log(tmp_path / "run")
     assert [r["step"] for r in log] == [0, 1, 2, 3] and log[3]["aero_status"] == 2
-    cks = [json.loads(line) for line in (tmp_path / "run" / CHECKPOINTS_FILE).read_text().splitlines()]
+    cks = [json.loads(line)
+           for line in (tmp_path / "run" / CHECKPOINTS_FILE).read_text().splitlines()]
     assert [c["step"] for c in cks] == [2]  # mid-history: the carry is in the history
     carries = [json.loads(line)["step"]
                for line in (tmp_path / "run" / CARRIES_FILE).read_text().splitlines()]

@@ -85,8 +85,8 @@ BAD = [
     (_set("coupling.jets.0", d_B=[0.0, 0.0, 0.0]),
      r"\[coupling\.jets\.0\] d_B: the exhaust direction must not be zero"),
     (_set("coupling.jets.0", r_B_m=[1.0, 2.0]), r"\[coupling\.jets\.0\] r_B_m: must be an array of 3"),
-    (_set("coupling.jets.0", p0_ref=2e6), r"\[coupling\.jets\.0\] p0_ref: unknown key "
-                                          r"\(did you mean 'p0_ref_Pa'\?\)"),
+    (_set("coupling.jets.0", p0_ref=2e6),
+     r"\[coupling\.jets\.0\] p0_ref: unknown key \(did you mean 'p0_ref_Pa'\?\)"),
     (_set("coupling", jets=[]), r"\[coupling\] jets: must be a non-empty array of tables"),
     (_set("coupling.schedule", t_s=[0.012, 0.002]),
      r"\[coupling\.schedule\] t_s: must be a non-empty, strictly increasing"),
@@ -106,8 +106,8 @@ BAD = [
     (_set("startup", C0=[0.1, 0.2]), r"\[startup\] C0: must be an array of 6"),
     (_set("startup", C0=3), r"\[startup\] C0: must be one of 'zero', 'surrogate' or 6 numbers"),
     (_set("integration", stop_alt_m=None),
-     r"\[integration\] stop_alt_m: the coupled driver \(\[coupling\] and \[startup\]\) has no "
-     r"ground stop; set stop_alt_m = \"none\""),
+     (r"\[integration\] stop_alt_m: the coupled driver \(\[coupling\] and \[startup\]\) has "
+      r"no ground stop; set stop_alt_m = \"none\"")),
     (_set("integration", scheme="standard"), r"\[integration\] scheme: .* use \"frozen\""),
     (_set("integration", n_steps=None, t_final_s=0.01),
      r"\[integration\] t_final_s: the coupled driver .* give n_steps"),
