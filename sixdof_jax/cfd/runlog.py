@@ -299,6 +299,9 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         (run_dir / RUN_FILE).write_text(json.dumps(settings, indent=1))
         x, t, k = x0, float(t0), 0
     n_logged = logged[-1]["step"] if logged else -1
+    # steps already checkpointed: a crash between logging a chunk and checkpointing it leaves
+    # a logged step without a checkpoint, which the replay must still take
+    ck_steps = {c["step"] for c in _read_jsonl(ck_path)}
     replay_diff, n_replayed = None, 0
     ck_error = None
     if coupled:
@@ -342,7 +345,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
             on_chunk(k)
         if status not in (COMPLETED,) or n_acc < n:
             break
-        if can_checkpoint and k % checkpoint_every == 0 and k > n_logged:
+        if can_checkpoint and k % checkpoint_every == 0 and k not in ck_steps:
             tag = f"step{k:09d}"
             try:
                 oracle.checkpoint(tag)
@@ -351,6 +354,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
                 status = ORACLE_FAILED
                 break
             _append(ck_path, [json.dumps({"step": k, "tag": tag, "t": t})])
+            ck_steps.add(k)
     errors, report = _errors_and_report(model, status, ck_error, server)
     rows = read_log(run_dir)
     if status == COMPLETED and t_final is not None and rows and rows[-1]["t"] >= t_final:

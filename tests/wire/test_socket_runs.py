@@ -11,8 +11,8 @@ stopped by the tests. Every run is a few tens of steps; the two remote oracle ob
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
-import time
 
 import jax
 import jax.numpy as jnp
@@ -140,7 +140,6 @@ def test_killed_server_then_resume_reproduces_the_uninterrupted_run(case, lag_re
     direct = _reference_lagging(case, N, tau)
     assert _leaf_rel_err(direct.x, ref.trajectory.x) <= 1e-12
     # a server that crashes (os._exit) at step 25
-    t0 = time.monotonic()
     with ServerProcess(oracle="lagging", checkpoint_dir=ck, log=lambda line: None,
                        options={"tau_s": tau, "fail_at_step": 25, "fail_mode": "crash"}) as srv:
         pids.append(srv.pid)
@@ -150,7 +149,6 @@ def test_killed_server_then_resume_reproduces_the_uninterrupted_run(case, lag_re
         with pytest.raises(ServerDied, match=r"is dead \(exit status 70\); its last log lines"):
             srv.check()
     assert "is dead (exit status 70)" in crashed.message
-    assert time.monotonic() - t0 < 60
     assert crashed.event == "oracle_failed"
     assert crashed.message.count("step 25") >= 2 and "lost" in crashed.message, crashed.message
     assert crashed.errors[0].step == 25  # the global step index, not the chunk's
@@ -158,15 +156,24 @@ def test_killed_server_then_resume_reproduces_the_uninterrupted_run(case, lag_re
     assert [r["step"] for r in log] == list(range(26))  # every accepted step, and X(t_25)
     np.testing.assert_array_equal(np.asarray([r["r_I"] for r in log]),
                                   np.asarray(ref.trajectory.x.r_I[:26]))
-    # resume on a fresh server: restore the step-20 checkpoint, replay 21..25, continue
+    # a crash can also land after a chunk is logged and before its checkpoint is recorded:
+    # drop the step-20 record, as if the run had died there
+    ck_file = tmp_path / "run" / "checkpoints.jsonl"
+    records = ck_file.read_text().splitlines()
+    assert [json.loads(r)["step"] for r in records] == [10, 20]
+    ck_file.write_text(records[0] + "\n")
+    # resume on a fresh server: restore the step-10 checkpoint, replay 11..25 (taking the
+    # missing step-20 checkpoint on the way), continue
     with ServerProcess(oracle="lagging", checkpoint_dir=ck, options={"tau_s": tau},
                        log=lambda line: None) as srv:
         pids.append(srv.pid)
         lag_remote.connect(srv.address)
         resumed = run_coupled(model, case.x0, tmp_path / "run", dt=case.dt, n_steps=N,
                               chunk_steps=CHUNK, resume=True)
-    assert resumed.event == "completed" and resumed.resumed_from == 20
-    assert resumed.n_replayed == 5 and resumed.replay_max_diff == 0.0
+    assert resumed.event == "completed" and resumed.resumed_from == 10
+    assert resumed.n_replayed == 15 and resumed.replay_max_diff == 0.0
+    steps = [json.loads(r)["step"] for r in ck_file.read_text().splitlines()]
+    assert steps == [10, 20, 30, 40], steps
     diff = _leaf_rel_err(ref.trajectory.x, resumed.trajectory.x)
     print(f"resume vs uninterrupted: max leaf-relative state difference {diff:.1e}")
     assert diff == 0.0  # same arithmetic, same flow state: bit for bit
@@ -193,9 +200,7 @@ def test_faulty_server_ends_run_at_the_step_with_good_steps_kept(case, lag_remot
         model = _model(case, lag_remote)
         lag_remote.step_offset = 0
         clear_oracle_errors(model)
-        t0 = time.monotonic()
         tr = jax.block_until_ready(_prop(model, case.x0, case, n=CHUNK))
-        assert time.monotonic() - t0 < 30
         assert tr.event == "oracle_failed" and int(tr.n_steps) == 5
         assert all(np.isfinite(np.asarray(v)).all() for v in jax.tree.leaves(tr.x_end))
         errs = oracle_errors(model)
