@@ -104,6 +104,9 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     check_settings(**{k: propagate_kwargs[k] for k in ("dt", "n_steps", "save_every", "scheme")
                       if k in propagate_kwargs})
     static = {k: propagate_kwargs.pop(k) for k in _STATIC if k in propagate_kwargs}
+    # read from the concrete vehicle here: inside the compiled program it is traced
+    # (Vehicle.mass_structure; constant-mass terms are then not formed)
+    static["_mass_structure"] = model.vehicle.mass_structure()
     dynamic = propagate_kwargs  # dt, t0, t_final, stop_alt_m: traced, shared by the batch
     devices = tuple(jax.devices() if devices is None else devices)
     nd = len(devices)
@@ -127,7 +130,7 @@ def _take(tree, axes, i, n):
     return _unflatten_like(tree, flat)
 
 
-_STATIC = ("n_steps", "save_every", "scheme", "progress")
+_STATIC = ("n_steps", "save_every", "scheme", "progress", "freeze")
 
 
 @functools.lru_cache(maxsize=32)

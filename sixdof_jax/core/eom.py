@@ -46,8 +46,16 @@ def aero_coefficients(model, x: State, t, step, dt) -> tuple[AeroResult, AirData
     return model.aero(ad.fc, AeroContext(t=t, step=step, dt=dt, pose=pose)), ad
 
 
+def _Ivec(I, w):
+    """``I_B ω`` for a (3, 3) inertia or (3,) principal moments (a static shape)."""
+    return I * w if I.ndim == 1 else matvec(I, w)
+
+
 def _solve3(A, b):
-    """``A⁻¹ b`` for a 3×3 matrix by the adjugate (cheaper than a LAPACK call per stage)."""
+    """``A⁻¹ b`` for a 3×3 matrix by the adjugate (cheaper than a LAPACK call per stage), or
+    ``b / A`` for (3,) principal moments."""
+    if A.ndim == 1:
+        return b / A
     c0, c1, c2 = jnp.cross(A[1], A[2]), jnp.cross(A[2], A[0]), jnp.cross(A[0], A[1])
     return matvec(jnp.stack([c0, c1, c2], axis=1), b) / jnp.dot(A[0], c0)
 
@@ -74,11 +82,12 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None,
     w = x.omega_B
     # (1), gravity as a body force m g (R_BI g_I = R_IB^T g_I); ṁ and İ vanish after
     # burnout (Vehicle.mass_rate / inertia_rate)
-    v_dot = (F_aero_B - veh.mass_rate(t) * x.v_B) / m + matTvec(R_IB_rows(x), g_I) - jnp.cross(w, x.v_B)
+    F_B = F_aero_B if veh.constant_mass else F_aero_B - veh.mass_rate(t) * x.v_B
+    v_dot = F_B / m + matTvec(R_IB_rows(x), g_I) - jnp.cross(w, x.v_B)
     # (2): R_IB v_B, which air_data has already formed
     r_dot = ad.v_I
     # (3); a solve rather than an explicit inverse
-    M_B = M_aero_B - jnp.cross(w, matvec(I_B, w))
+    M_B = M_aero_B - jnp.cross(w, _Ivec(I_B, w))
     if veh.Idot_B_kg_m2_s is not None:  # a static choice: no İ_B term to form otherwise
         M_B = M_B - matvec(veh.inertia_rate(t), w)
     w_dot = _solve3(I_B, M_B)

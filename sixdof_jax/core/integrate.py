@@ -36,6 +36,7 @@ the stage-to-stage change of Q (``benchmarks/cross_code_anf.py --freeze``; docs/
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Any
 
@@ -50,7 +51,7 @@ from sixdof_jax.aero.tree import stateful_oracles
 from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult, loads_B
 from sixdof_jax.core.eom import aero_coefficients, state_derivative
 from sixdof_jax.env.planet import R_EI, R_VE_sc, ecef_to_geodetic_sc, omega_IE_I
-from sixdof_jax.core.rotations import quat_normalize
+from sixdof_jax.core.rotations import matvec, quat_normalize
 from sixdof_jax.core.events import (
     COMPLETED,
     EVENTS,
@@ -81,15 +82,29 @@ SCHEMES = ("frozen", "standard")
 FREEZES = ("coefficients", "loads")
 
 
-def _axpy(x, h, k):
-    """x + h k on State pytrees."""
-    return jax.tree.map(lambda a, b: a + h * b, x, k)
+def _flat(x: State):
+    """The state as one flat vector, ``[r_I, v_B, att, omega_B]``: (13,) with a quaternion,
+    (12,) with Euler angles.
+
+    Why: the RK4 stage arithmetic, the held-state selects and the finiteness test are then
+    one elementwise loop each over a (batch, 13) array under ``vmap``, instead of one per
+    leaf of four leaves of different shapes (docs/speed.md).
+    """
+    return jnp.concatenate([x.r_I, x.v_B, x.att, x.omega_B], axis=-1)
 
 
-def _renormalize(x: State) -> State:
-    if x.uses_quaternion:
-        return State(r_I=x.r_I, v_B=x.v_B, att=quat_normalize(x.att), omega_B=x.omega_B)
-    return x
+def _unflat(y) -> State:
+    """Inverse of :func:`_flat` (the attitude's length from the vector's: 13 -> quaternion)."""
+    n_att = y.shape[-1] - 9
+    return State(r_I=y[..., 0:3], v_B=y[..., 3:6], att=y[..., 6:6 + n_att],
+                 omega_B=y[..., 6 + n_att:])
+
+
+def _renormalize(y):
+    """The quaternion of a flat state scaled to unit norm (``quat_normalize``)."""
+    if y.shape[-1] != 13:
+        return y
+    return jnp.concatenate([y[0:6], quat_normalize(y[6:10]), y[10:13]])
 
 
 def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
@@ -111,6 +126,14 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
         ``(x_next, aero)``: the new state (quaternion renormalized) and the aero result at
         ``X(t_n)`` (the one a frozen step used; for the standard scheme, its first stage).
     """
+    y1, res1 = _rk4_flat(model, _flat(x), t, dt, scheme=scheme, step=step, freeze=freeze,
+                         extra_B=extra_B)
+    return _unflat(y1), res1
+
+
+def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None):
+    """:func:`rk4_step` on a flat state vector (:func:`_flat`): the stages are combined as
+    one vector; the equations of motion see a :class:`State`."""
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
     if freeze not in FREEZES:
@@ -120,6 +143,7 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
         # would silently get the same answer, i.e. a frozen step under another name
         raise ValueError("scheme='standard' needs an oracle that can be asked at every RK4 "
                          "stage; this oracle is stateful (stateless = False): use 'frozen'")
+    x = _unflat(y)
     res1, ad1 = aero_coefficients(model, x, t, step, dt)
     C_held, held_B = res1.C, extra_B
     if scheme == "frozen" and freeze == "loads":
@@ -127,18 +151,19 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
         C_held = jnp.zeros_like(res1.C)
         held_B = (F1, M1) if extra_B is None else (F1 + extra_B[0], M1 + extra_B[1])
 
-    def f(xs, ts):
+    def f(ys, ts):
+        xs = _unflat(ys)
         if scheme == "frozen":
-            return state_derivative(model, xs, ts, C_held, extra_B=held_B)[0]
+            return _flat(state_derivative(model, xs, ts, C_held, extra_B=held_B)[0])
         res, ad = aero_coefficients(model, xs, ts, step, dt)
-        return state_derivative(model, xs, ts, res.C, ad, extra_B=extra_B)[0]
+        return _flat(state_derivative(model, xs, ts, res.C, ad, extra_B=extra_B)[0])
 
-    k1 = state_derivative(model, x, t, res1.C, ad1, extra_B=extra_B)[0]
-    k2 = f(_axpy(x, 0.5 * dt, k1), t + 0.5 * dt)
-    k3 = f(_axpy(x, 0.5 * dt, k2), t + 0.5 * dt)
-    k4 = f(_axpy(x, dt, k3), t + dt)  # erratum: the paper prints k1 here
-    incr = jax.tree.map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
-    return _renormalize(_axpy(x, dt, incr)), res1
+    k1 = _flat(state_derivative(model, x, t, res1.C, ad1, extra_B=extra_B)[0])
+    k2 = f(y + 0.5 * dt * k1, t + 0.5 * dt)
+    k3 = f(y + 0.5 * dt * k2, t + 0.5 * dt)
+    k4 = f(y + dt * k3, t + dt)  # erratum: the paper prints k1 here
+    incr = (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
+    return _renormalize(y + dt * incr), res1
 
 
 @pytree_dataclass
@@ -195,7 +220,10 @@ class Trajectory:
 
 
 def _altitude(model, x, t):
-    return ecef_to_geodetic_sc(model.planet, R_EI(model.planet, t) @ x.r_I).h
+    """Geodetic altitude [m] of ``x`` at ``t`` (the ground-impact check, once per step)."""
+    if model.planet.is_flat:  # static: I = E, h = -z
+        return -x.r_I[2]
+    return ecef_to_geodetic_sc(model.planet, matvec(R_EI(model.planet, t), x.r_I)).h
 
 
 def _alt_rate(model, x, t):
@@ -279,6 +307,11 @@ def all_finite(x: State):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree.leaves(x)]))
 
 
+def _all_finite_flat(y):
+    """:func:`all_finite` of a flat state vector (one test over one vector)."""
+    return jnp.all(jnp.isfinite(y))
+
+
 def _scan_keep_first(step, carry, n, y0):
     """Run ``carry, y = step(carry)`` ``n`` times in one ``lax.scan``; return the last carry
     and the first ``y`` (``y0``: any value of y's structure, shapes and dtypes).
@@ -298,10 +331,13 @@ def _scan_keep_first(step, carry, n, y0):
 
 @functools.partial(
     jax.jit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress",
-                              "freeze")
+                              "freeze", "mass_structure")
 )
 def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, scheme,
-               ground_stop, progress, freeze="coefficients"):
+               ground_stop, progress, freeze="coefficients", mass_structure="general"):
+    # zero mass-flow terms and a diagonal inertia, known from concrete values before jit, are
+    # not formed at every stage (Vehicle.specialized; the same values to round-off)
+    model = dataclasses.replace(model, vehicle=model.vehicle.specialized(mass_structure))
     dt = jnp.asarray(dt, dtype=float)
     t0 = jnp.asarray(t0, dtype=float)
     has_t_final = t_final is not None
@@ -312,14 +348,14 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         h = jnp.clip(t_final - t, 0.0, dt) if has_t_final else dt
 
         def advance(_):
-            return rk4_step(model, x, t, h, scheme=scheme, step=n, freeze=freeze)
+            return _rk4_flat(model, x, t, h, scheme=scheme, step=n, freeze=freeze)
 
         def hold(_):
             return x, AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32))
 
         x1, res = jax.lax.cond(done, hold, advance, None)
         t1 = t + h
-        bad = ~all_finite(x1)
+        bad = ~_all_finite_flat(x1)
         failed = res.status == STATUS_FAILED
         # the oracle's own failure explains a NaN state it caused, so it is reported first
         new_status = jnp.where(failed, ORACLE_FAILED, jnp.where(bad, NONFINITE, COMPLETED))
@@ -328,7 +364,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         a1 = a0
         hit = jnp.asarray(False)
         if ground_stop:
-            a1 = _altitude(model, x1, t1)
+            a1 = _altitude(model, _unflat(x1), t1)
             hit = (a1 < stop_alt_m) & ~reject
             new_status = jnp.where(hit, GROUND_IMPACT, new_status)
             # the end of the impact step; the crossing itself is refined once, after the scan
@@ -341,7 +377,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
             new_status = jnp.where(reached, FINAL_TIME, new_status)
             new_t_event = jnp.where(reached, t1, new_t_event)
             ended = ended | reached
-        x_next = jax.tree.map(lambda a, b: jnp.where(accept, b, a), x, x1)
+        x_next = jnp.where(accept, x1, x)
         carry = (
             x_next,
             jnp.where(accept, t1, t),
@@ -352,7 +388,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
             n_oor + (accept & (res.status == STATUS_OUT_OF_RANGE)).astype(jnp.int32),
             jnp.where(accept, a1, a0),
             # the rejected state past the ground, kept for the impact interpolation
-            jax.tree.map(lambda a, b: jnp.where(~done & hit, b, a), x_hit, x1),
+            jnp.where(~done & hit, x1, x_hit),
         )
         return carry, res
 
@@ -364,14 +400,17 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         carry, res0 = _scan_keep_first(one_step, carry, save_every, res_zero)
         if progress:
             jax.debug.callback(_progress_update, k, ordered=True)
-        return carry, (x, t, res0.C, res0.status, ~done)
+        return carry, (_unflat(x), t, res0.C, res0.status, ~done)
 
     n_save = n_steps // save_every
     a_init = _altitude(model, x0, t0) if ground_stop else jnp.asarray(0.0)
-    carry0 = (x0, t0, jnp.int32(0), jnp.asarray(False), jnp.int32(COMPLETED), t0, jnp.int32(0),
-              a_init, x0)
+    # the state travels through the scan as one flat vector (_flat: why)
+    y0 = _flat(x0)
+    carry0 = (y0, t0, jnp.int32(0), jnp.asarray(False), jnp.int32(COMPLETED), t0, jnp.int32(0),
+              a_init, y0)
     carry, (xs, ts, Cs, sts, valid) = jax.lax.scan(block, carry0, jnp.arange(n_save))
-    x_end, t_end, n_acc, done, status, t_event, n_oor, _, x_hit = carry
+    y_end, t_end, n_acc, done, status, t_event, n_oor, _, y_hit = carry
+    x_end, x_hit = _unflat(y_end), _unflat(y_hit)
     x_event = x_end
     if ground_stop:
         # ground impact: refine the crossing on the last step (t_event holds its end time)
@@ -447,6 +486,7 @@ def propagate(
     stop_alt_m=0.0,
     progress: bool = False,
     freeze: str = "coefficients",
+    _mass_structure: str | None = None,
 ) -> Trajectory:
     """Propagate one vehicle with fixed-step RK4 inside ``jit``.
 
@@ -468,6 +508,10 @@ def propagate(
         progress: show a tqdm progress bar (unbatched runs only).
         freeze: what a frozen step holds (static): ``"coefficients"`` or ``"loads"`` (see
             :func:`rk4_step`).
+        _mass_structure: internal (:func:`~sixdof_jax.batch.sharded.propagate_batch`): the
+            vehicle's :meth:`~sixdof_jax.core.vehicle.Vehicle.mass_structure` read from
+            concrete values by a caller that traces this function; by default it is read
+            here, ``"general"`` when the vehicle is traced.
 
     Returns:
         A :class:`Trajectory`.
@@ -483,6 +527,8 @@ def propagate(
         if bad:
             raise ValueError(f"initial state has non-finite {', '.join(bad)}")
     ground_stop = stop_alt_m is not None
+    if _mass_structure is None:
+        _mass_structure = model.vehicle.mass_structure()
     if progress:
         from tqdm.auto import tqdm
 
@@ -492,6 +538,7 @@ def propagate(
             model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0,
             n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
             ground_stop=ground_stop, progress=progress, freeze=freeze,
+            mass_structure=_mass_structure,
         )
         if progress:
             jax.block_until_ready(traj)

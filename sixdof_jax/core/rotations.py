@@ -72,7 +72,15 @@ def skew(v):
 
 def safe_norm(v, axis=-1):
     """Euclidean norm with a zero (not NaN) gradient at ``v = 0``."""
-    sq = jnp.sum(v * v, axis=axis)
+    n = jnp.shape(v)[axis] if jnp.ndim(v) else 0
+    if axis in (-1, jnp.ndim(v) - 1) and 0 < n <= 4:
+        # written out for the 2-, 3- and 4-vectors of the hot path: under vmap a reduction
+        # over a short minor axis is a loop of its own that nothing fuses into (docs/speed.md)
+        sq = v[..., 0] * v[..., 0]
+        for i in range(1, n):
+            sq = sq + v[..., i] * v[..., i]
+    else:
+        sq = jnp.sum(v * v, axis=axis)
     nonzero = sq > 0.0
     return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, sq, 1.0)), 0.0)
 

@@ -6,9 +6,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax._checks import is_concrete as _is_concrete
 from sixdof_jax._pytree import pytree_dataclass
 
-__all__ = ["Vehicle", "VehicleError", "DEFAULT_DRY_FRACTION"]
+__all__ = ["Vehicle", "VehicleError", "DEFAULT_DRY_FRACTION", "MASS_STRUCTURES"]
+
+#: what :meth:`Vehicle.mass_structure` reports and :meth:`Vehicle.specialized` accepts
+MASS_STRUCTURES = ("general", "constant", "constant-diagonal")
 
 #: dry mass as a fraction of the initial mass when ``ṁ < 0`` and no ``m_dry_kg`` is given
 DEFAULT_DRY_FRACTION = 0.01
@@ -154,6 +158,50 @@ class Vehicle:
                    Idot_B_kg_m2_s=f(Idot), t_ref_s=f(t_ref_s), m_dry_kg=f(m_dry),
                    I_dry_B_kg_m2=f(I_dry))
 
+    def mass_structure(self) -> str:
+        """What a propagator may assume of the mass properties, read from concrete values
+        (any batch shape): ``"constant-diagonal"`` (no mass flow and a diagonal inertia),
+        ``"constant"`` (no mass flow) or ``"general"``; ``"general"`` when the leaves are
+        traced (values unknown).
+        """
+        leaves = (self.mdot_kg_s, self.Idot_B_kg_m2_s, self.I_B_kg_m2)
+        if not all(v is None or _is_concrete(v) for v in leaves):
+            return "general"
+        mdot = np.asarray(self.mdot_kg_s, float)
+        Idot = None if self.Idot_B_kg_m2_s is None else np.asarray(self.Idot_B_kg_m2_s, float)
+        if np.any(mdot != 0.0) or (Idot is not None and np.any(Idot != 0.0)):
+            return "general"
+        I = np.asarray(self.I_B_kg_m2, float)
+        off = I * (1.0 - np.eye(3))
+        return "constant-diagonal" if not np.any(off) else "constant"
+
+    def specialized(self, structure: str) -> "Vehicle":
+        """This vehicle for a propagator told its :meth:`mass_structure` (static).
+
+        ``"constant"``: the mass-flow fields are dropped (``mdot_kg_s = None`` marks it), so
+        :meth:`mass` and :meth:`inertia` are the stored values and the ṁ and İ terms of
+        eqs. (1) and (3) are not formed; ``"constant-diagonal"`` also keeps only the principal
+        moments, ``I_B_kg_m2`` of shape (3,) (the equations of motion then divide instead of
+        solving). Why: these terms are zero, yet at every RK4 stage they cost a time-dependent
+        (3, 3) inertia and a general 3x3 solve per trajectory (docs/speed.md). The values are
+        the same; only round-off differs.
+        """
+        if structure not in MASS_STRUCTURES:
+            raise ValueError(f"structure={structure!r} is not one of {MASS_STRUCTURES}")
+        if structure == "general":
+            return self
+        I = self.I_B_kg_m2
+        if structure == "constant-diagonal":
+            I = jnp.stack([I[..., 0, 0], I[..., 1, 1], I[..., 2, 2]], axis=-1)
+        return Vehicle(m_kg=self.m_kg, I_B_kg_m2=I, S_m2=self.S_m2, L_m=self.L_m,
+                       L_axes_m=self.L_axes_m, mdot_kg_s=None, Idot_B_kg_m2_s=None,
+                       t_ref_s=self.t_ref_s, m_dry_kg=None, I_dry_B_kg_m2=None)
+
+    @property
+    def constant_mass(self) -> bool:
+        """True for a :meth:`specialized` constant-mass vehicle (a static property)."""
+        return self.mdot_kg_s is None
+
     def _burning(self, t):
         """(time since t_ref clamped at burnout, True while the mass flows)."""
         s = t - self.t_ref_s
@@ -167,6 +215,8 @@ class Vehicle:
 
     def mass(self, t):
         """m(t) = m + ṁ (t − t_ref), held at ``m_dry_kg`` after burnout."""
+        if self.constant_mass:
+            return self.m_kg
         s, _ = self._burning(t)
         m = self.m_kg + self.mdot_kg_s * s
         if self.m_dry_kg is None:
@@ -175,17 +225,24 @@ class Vehicle:
         return jnp.where(self.mdot_kg_s < 0.0, jnp.maximum(m, self.m_dry_kg), m)
 
     def inertia(self, t):
-        """I_B(t) = I_B + İ_B (t − t_ref), held at its burnout value after burnout. -> (3, 3)."""
+        """I_B(t) = I_B + İ_B (t − t_ref), held at its burnout value after burnout. -> (3, 3)
+        ((3,) principal moments for a ``"constant-diagonal"`` :meth:`specialized` vehicle)."""
+        if self.constant_mass:
+            return self.I_B_kg_m2
         s, _ = self._burning(t)
         return self.I_B_kg_m2 + self._Idot() * s
 
     def mass_rate(self, t):
         """ṁ at ``t`` (eq. 1): ``mdot_kg_s`` before burnout, 0 after."""
+        if self.constant_mass:
+            return jnp.zeros_like(jnp.asarray(t, float))
         _, on = self._burning(t)
         return jnp.where(on, self.mdot_kg_s, 0.0)
 
     def inertia_rate(self, t):
         """İ_B at ``t`` (eq. 3): ``Idot_B_kg_m2_s`` before burnout, 0 after. -> (3, 3)."""
+        if self.constant_mass:
+            return jnp.zeros((3, 3))
         _, on = self._burning(t)
         return jnp.where(on, self._Idot(), 0.0)
 
