@@ -36,6 +36,30 @@ __all__ = ["Aeroballistic", "AEROBALLISTIC_KEYS"]
 AEROBALLISTIC_KEYS = ("C_X0", "C_X2", "C_Na", "C_ma", "C_mq", "C_lp", "C_ma3", "C_npa")
 
 
+#: tables up to this length are interpolated by a chain of selects, longer ones by jnp.interp
+_SELECT_CHAIN_MAX = 16
+
+
+def _interp_short(x, xp, fp):
+    """``jnp.interp(x, xp, fp)`` (held ends) for a short table, as a chain of selects.
+
+    The same formula as ``jnp.interp`` on the same segment (``fp[i-1] + (x - xp[i-1])/dx df``),
+    so the same values; why: ``jnp.interp`` finds the segment by a binary-search loop that,
+    inside the propagator's step loop and under ``vmap``, is a nested while loop over the
+    batch, while the chain is a handful of elementwise operations that fuse with the rest of
+    the step (docs/speed.md).
+    """
+    n = xp.shape[-1]
+    if n > _SELECT_CHAIN_MAX or n < 2:
+        return jnp.interp(x, xp, fp)
+    f = None
+    for i in range(1, n):
+        seg = fp[i - 1] + ((x - xp[i - 1]) / (xp[i] - xp[i - 1])) * (fp[i] - fp[i - 1])
+        f = seg if f is None else jnp.where(x >= xp[i - 1], seg, f)
+    f = jnp.where(x < xp[0], fp[0], f)
+    return jnp.where(x > xp[-1], fp[-1], f)
+
+
 @pytree_dataclass
 class Aeroballistic:
     """Linear aeroballistic coefficients (module docstring); every field is a leaf.
@@ -67,7 +91,7 @@ class Aeroballistic:
             return jnp.asarray(self.C_X0, float), jnp.asarray(False)
         mt, ct = jnp.asarray(self.mach, float), jnp.asarray(self.C_X0, float)
         out = (M < mt[0]) | (M > mt[-1])
-        return jnp.interp(M, mt, ct), out
+        return _interp_short(M, mt, ct), out
 
     def __call__(self, fc, ctx) -> AeroResult:
         cb = jnp.cos(fc.beta)
