@@ -1,5 +1,6 @@
-"""The batched RK4 step (vmap over the written-out 3x3 products of ``rotations.matvec``) against
-the plain single-trajectory step, and the air data against matrix products written in numpy.
+"""The batched RK4 step (propagate_batch's flat state vector, specialized vehicle and written-out
+3x3 products) against a plain single-trajectory step written here, and the air data against
+matrix products written in numpy.
 
 Random states on a rotating WGS-84 planet with J2, US76 air and a steady wind (so that every
 frame the air data passes through is a real rotation), and on the flat roofline case.
@@ -13,7 +14,8 @@ import pytest
 import sixdof_jax as sj
 from sixdof_jax.aero.aeroballistic import Aeroballistic
 from sixdof_jax.batch.sharded import propagate_batch
-from sixdof_jax.core.integrate import rk4_step
+from sixdof_jax.aero.base import AeroResult, loads_B
+from sixdof_jax.core.eom import aero_coefficients, state_derivative
 from sixdof_jax.core.model import Model
 from sixdof_jax.core.rotations import quat_to_dcm
 from sixdof_jax.core.state import State
@@ -50,19 +52,57 @@ def _random_states(rng, n, flat):
                  omega_B=jnp.asarray(w))
 
 
-@pytest.mark.parametrize("which", ["round", "flat"])
-def test_batched_step_equals_the_single_step_on_random_states(which):
+def _plain_step(model, x, t, dt, freeze):
+    """A plain single-trajectory frozen RK4 step written here: ``tree_map`` arithmetic on the
+    State pytree, the vehicle as given (time-dependent mass and a general 3x3 inertia solve),
+    ``jnp.interp`` for the Mach table: none of the batched path's flat vector, specialized
+    vehicle or select-chain interpolation."""
+    res, ad = aero_coefficients(model, x, t, 0, dt)
+    C, held = res.C, None
+    if freeze == "loads":
+        held = loads_B(res.C, ad.fc.Q, model.vehicle.S_m2, model.vehicle.L_axes_m)
+        C = jnp.zeros(6)
+    f = lambda xs, ts: state_derivative(model, xs, ts, C, extra_B=held)[0]  # noqa: E731
+    axpy = lambda a, h, k: jax.tree.map(lambda u, v: u + h * v, a, k)  # noqa: E731
+    k1 = f(x, t)
+    k2 = f(axpy(x, 0.5 * dt, k1), t + 0.5 * dt)
+    k3 = f(axpy(x, 0.5 * dt, k2), t + 0.5 * dt)
+    k4 = f(axpy(x, dt, k3), t + dt)
+    inc = jax.tree.map(lambda a, b, c, d: (a + 2 * b + 2 * c + d) / 6, k1, k2, k3, k4)
+    x1 = axpy(x, dt, inc)
+    return State(r_I=x1.r_I, v_B=x1.v_B, att=x1.att / jnp.linalg.norm(x1.att),
+                 omega_B=x1.omega_B)
+
+
+def _with_numpy_interp(model):
+    """The model with its Mach table read by jnp.interp (the plain path of the reference)."""
+    class _Interp:
+        def __init__(self, ab):
+            self.ab = ab
+
+        def __call__(self, fc, ctx):
+            ab = self.ab
+            c_x0 = jnp.interp(fc.mach, ab.mach, ab.C_X0)
+            res = ab(fc, ctx)  # everything but C_X0 (C_X2 = 0 here)
+            return AeroResult(C=res.C.at[0].set(c_x0), status=res.status)
+
+    return Model(vehicle=model.vehicle, planet=model.planet, atmosphere=model.atmosphere,
+                 wind=model.wind, aero=_Interp(model.aero), rates=model.rates)
+
+
+@pytest.mark.parametrize("which,freeze", [("round", "coefficients"), ("flat", "loads")])
+def test_batched_step_equals_the_plain_single_step_on_random_states(which, freeze):
+    """One step of ``propagate_batch`` (the flat (batch, 13) state, the constant-mass
+    diagonal-inertia vehicle, the Mach table as selects) equals the plain step above."""
     model = _round_model() if which == "round" else sj.load_case("roofline").model
+    assert model.vehicle.mass_structure() == "constant-diagonal"  # the specialized path runs
     xs = _random_states(np.random.default_rng(1), 16, flat=which == "flat")
     t, dt = 3.0, 1e-3
-
-    def step(x):
-        return rk4_step(model, x, t, dt, scheme="frozen", step=0)[0]
-
-    batched = jax.jit(jax.vmap(step))(xs)
-    single = jax.jit(step)
+    batched = propagate_batch(model, xs, dt=dt, t0=t, n_steps=1, save_every=1,
+                              stop_alt_m=None, freeze=freeze).x_end
+    plain = jax.jit(lambda x: _plain_step(_with_numpy_interp(model), x, t, dt, freeze))
     for i in range(16):
-        one = single(jax.tree.map(lambda a: a[i], xs))
+        one = plain(jax.tree.map(lambda a: a[i], xs))
         for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(batched)):
             np.testing.assert_allclose(np.asarray(b[i]), np.asarray(a), rtol=1e-13, atol=1e-12)
 
