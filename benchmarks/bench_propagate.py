@@ -204,6 +204,11 @@ def main(argv=None):
     print(f"\n# one SIAD shot (siad_2643, {siad.n_steps} steps): compile + first run "
           f"{compile_s:.2f} s, after compile {1e3 * t_s:.2f} ms "
           f"({1e6 * t_s / siad.n_steps:.2f} us/step)")
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    print(f"# issue aims (after compile; wall clock, load average {load[0]:.2f} at the end): "
+          f"SIAD shot {1e3 * t_s:.2f} ms (aim < 2 ms), NESC 6 one trajectory "
+          f"{1e3 * t_1:.1f} ms (aim < 15 ms); compile + first run: one trajectory "
+          f"{compile_1:.2f} s (aim < 2 s), batch {compile_b:.2f} s (aim < 3 s)")
     if args.cli:
         for k, v in cli_times(args.repeats // 2 + 1).items():
             print(f"# sixdof run nesc_06, whole process, {k}: {v:.2f} s")

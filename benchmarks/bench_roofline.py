@@ -60,8 +60,6 @@ import numpy as np
 import sixdof_jax as sj
 from sixdof_jax.core.state import State
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import median_time  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -99,15 +97,39 @@ def run_c(src: Path, n, steps, repeats):
             print(f"# C roofline skipped: gcc failed: {r.stderr.strip()[:300]}")
             return {}
         for threads in (1, 2):
-            rates, check = [], None
+            rates, cpu, check = [], [], None
             for _ in range(repeats):
+                c0 = _children_cpu()
                 p = subprocess.run([str(exe), str(n), str(steps)], capture_output=True,
                                    text=True, env={**os.environ, "OMP_NUM_THREADS": str(threads)},
                                    timeout=600)
+                cpu.append(_children_cpu() - c0)
                 rates.append(float(re.search(r"Msteps_per_s=([\d.]+)", p.stdout).group(1)))
                 check = float(re.search(r"check=(\S+)", p.stdout).group(1))
-            out[threads] = (statistics.median(rates) * 1e6, check)
+            # the CPU time includes the C program's own setup: a slight underestimate
+            out[threads] = (statistics.median(rates) * 1e6, check,
+                            n * steps / statistics.median(cpu))
     return out
+
+
+def _children_cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def median_rates(fn, work, repeats):
+    """(work / median wall s, work / median process CPU s) of ``fn()`` over ``repeats``.
+
+    The CPU figure (all threads of this process) is what the run costs whatever else the
+    machine is doing; on a loaded machine the wall figure mostly measures the others.
+    """
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        jax.block_until_ready(fn())
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return work / statistics.median(wall), work / statistics.median(cpu)
 
 
 def load_plain_jax(path: Path):
@@ -134,8 +156,8 @@ def time_plain_jax(mod, n, steps, repeats, device):
     t = time.perf_counter()
     out = jax.block_until_ready(f(s0, steps))
     first = time.perf_counter() - t
-    el = median_time(lambda: f(s0, steps), repeats)
-    return n * steps / el, first, float(jnp.sum(out[:, 0] + out[:, 8])), np.asarray(out)
+    rate, cpu_rate = median_rates(lambda: f(s0, steps), n * steps, repeats)
+    return rate, cpu_rate, first, float(jnp.sum(out[:, 0] + out[:, 8])), np.asarray(out)
 
 
 def time_project(case, x0, steps, repeats, devices, chunk_size=None):
@@ -143,8 +165,8 @@ def time_project(case, x0, steps, repeats, devices, chunk_size=None):
     t = time.perf_counter()
     x_end = jax.block_until_ready(run())
     first = time.perf_counter() - t
-    el = median_time(run, repeats)
-    return x0.r_I.shape[0] * steps / el, first, x_end
+    rate, cpu_rate = median_rates(run, x0.r_I.shape[0] * steps, repeats)
+    return rate, cpu_rate, first, x_end
 
 
 def propagate_batch_end(case, x0, steps, devices, chunk_size=None):
@@ -196,10 +218,11 @@ def main(argv=None):
         for up in REPO.parents:
             if not args.roofline_dir.is_dir() and (up / "shared" / "bench" / "roofline").is_dir():
                 args.roofline_dir = up / "shared" / "bench" / "roofline"
-    rows = []  # (what, device, traj-steps/s, first call s)
+    rows = []  # (what, device, traj-steps/s, traj-steps per CPU s, first call s)
     c = run_c(args.roofline_dir / "rk4_6dof.c", N, S, R)
-    for threads, (rate, _) in sorted(c.items()):
-        rows.append((f"C roofline, {threads} OpenMP thread{'s' * (threads > 1)}", "cpu", rate, None))
+    for threads, (rate, _, cpu_rate) in sorted(c.items()):
+        rows.append((f"C roofline, {threads} OpenMP thread{'s' * (threads > 1)}", "cpu", rate,
+                     cpu_rate, None))
 
     cpus = jax.devices("cpu")
     try:
@@ -210,9 +233,10 @@ def main(argv=None):
     plain = {}
     if mod is not None:
         for dev in [cpus[0], *gpus[:1]]:
-            rate, first, chk, out = time_plain_jax(mod, N, S, R, dev)
-            plain[dev.platform] = (rate, chk, out)
-            rows.append(("plain JAX (roofline_jax.py), 1 device", str(dev), rate, first))
+            rate, cpu_rate, first, chk, out = time_plain_jax(mod, N, S, R, dev)
+            plain[dev.platform] = (rate, chk, out, cpu_rate)
+            rows.append(("plain JAX (roofline_jax.py), 1 device", str(dev), rate, cpu_rate,
+                         first))
 
     case = sj.load_case("roofline")
     x0 = roofline_states(N)
@@ -223,23 +247,35 @@ def main(argv=None):
     if gpus:
         configs.append(("1 GPU", gpus[:1]))
     for label, devs in configs:
-        rate, first, x_end = time_project(case, x0, S, R, devs)
-        proj[label] = (rate, x_end)
-        rows.append((f"sixdof_jax roofline.toml, {label}", ", ".join(map(str, devs)), rate, first))
+        rate, cpu_rate, first, x_end = time_project(case, x0, S, R, devs)
+        proj[label] = (rate, x_end, cpu_rate)
+        rows.append((f"sixdof_jax roofline.toml, {label}", ", ".join(map(str, devs)), rate,
+                     cpu_rate, first))
 
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"# roofline physics, batch {N} x {S} steps; jax {jax.__version__}, "
-          f"{os.cpu_count()} CPUs, {platform.machine()}; medians of {R}")
+          f"{os.cpu_count()} CPUs, {platform.machine()}; medians of {R}; load average "
+          f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (at the end of the run)")
     ref_c2 = c.get(2, (None,))[0]
     ref_j = plain.get("cpu", (None,))[0]
-    hdr = (f"{'run':44s} {'device':22s} {'traj-steps/s':>12s} {'first call s':>12s} "
-           f"{'x C 2 thr':>9s} {'x plain JAX':>11s}")
+    hdr = (f"{'run':44s} {'device':22s} {'traj-steps/s':>12s} {'per CPU s':>10s} "
+           f"{'first call s':>12s} {'x C 2 thr':>9s} {'x plain JAX':>11s}")
     print(hdr)
     print("-" * len(hdr))
-    for what, dev, rate, first in rows:
+    for what, dev, rate, cpu_rate, first in rows:
         rc = f"{rate / ref_c2:9.2f}" if ref_c2 else f"{'-':>9s}"
         rj = f"{rate / ref_j:11.2f}" if ref_j else f"{'-':>11s}"
         fs = f"{first:12.2f}" if first is not None else f"{'-':>12s}"
-        print(f"{what:44s} {dev[:22]:22s} {rate:12.3e} {fs} {rc} {rj}")
+        print(f"{what:44s} {dev[:22]:22s} {rate:12.3e} {cpu_rate:10.3e} {fs} {rc} {rj}")
+    print("# traj-steps/s: wall clock; per CPU s: trajectory-steps per second of CPU time of "
+          "all threads (what a run costs whatever else the machine runs)")
+    two = next((v for k, v in proj.items() if k.endswith("host devices")), None)
+    if ref_c2 and two is not None:
+        print(f"# issue aim, >= 0.5x C on 2 threads with 2 host devices: "
+              f"{two[0] / ref_c2:.2f}x")
+    if ref_j:
+        print(f"# issue aim, >= 1x plain JAX on 1 device: {proj['1 device'][0] / ref_j:.2f}x "
+              f"(per CPU s: {proj['1 device'][2] / plain['cpu'][3]:.2f}x)")
 
     # agreement with the roofline's physics (same initial states)
     x1 = proj["1 device"][1]
@@ -255,7 +291,7 @@ def main(argv=None):
         scale = np.array([300.0] * 3 + [680.0] * 3 + [1.0] * 7)
         print(f"# max |sixdof_jax - plain JAX| over the batch, scaled (r/300 m, v/680 m/s, q, "
               f"omega): {np.max(np.abs(got - out) / scale):.1e}")
-    for label, (_, x) in proj.items():
+    for label, (_, x, _) in proj.items():
         if label != "1 device":
             d = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
                     for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(x1)))
