@@ -104,7 +104,7 @@ def _renormalize(y):
     """The quaternion of a flat state scaled to unit norm (``quat_normalize``)."""
     if y.shape[-1] != 13:
         return y
-    return jnp.concatenate([y[0:6], quat_normalize(y[6:10]), y[10:13]])
+    return jnp.concatenate([y[..., 0:6], quat_normalize(y[..., 6:10]), y[..., 10:13]], axis=-1)
 
 
 def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
