@@ -10,6 +10,11 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def f64(x) -> jax.Array:
+    """``x`` as a float64 array (the project's one conversion; x64 is on at import)."""
+    return jnp.asarray(x, dtype=jnp.float64)
+
+
 def vec3(name: str, x) -> jax.Array:
     """``x`` as a float64 (3,) array, or ``ValueError`` naming ``name``."""
     x = jnp.asarray(x, dtype=jnp.float64)

@@ -44,7 +44,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from sixdof_jax._checks import concrete_or_none
+from sixdof_jax._checks import concrete_or_none, f64
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass, static
 
@@ -98,9 +98,6 @@ def _check_positive(name: str, x) -> None:
         raise ValueError(f"{name} must be > 0 (physical), got {x!r}")
 
 
-def _f64(x) -> Array:
-    return jnp.asarray(x, dtype=jnp.float64)
-
 
 @pytree_dataclass
 class Atmosphere:
@@ -143,7 +140,7 @@ class Atmosphere:
         """Uniform air at pressure ``p_Pa`` and temperature ``T_K``."""
         _check_positive("p_Pa", p_Pa)
         _check_positive("T_K", T_K)
-        return cls(model="constant", p0_Pa=_f64(p_Pa), T0_K=_f64(T_K))
+        return cls(model="constant", p0_Pa=f64(p_Pa), T0_K=f64(T_K))
 
     @classmethod
     def us76(cls) -> "Atmosphere":
@@ -156,7 +153,7 @@ class Atmosphere:
         _check_positive("p0_Pa", p0_Pa)
         _check_positive("T0_K", T0_K)
         _check_positive("H_m", H_m)
-        return cls(model="exponential", p0_Pa=_f64(p0_Pa), T0_K=_f64(T0_K), H_m=_f64(H_m))
+        return cls(model="exponential", p0_Pa=f64(p0_Pa), T0_K=f64(T0_K), H_m=f64(H_m))
 
     @classmethod
     def sea_level(cls) -> "Atmosphere":
@@ -225,7 +222,7 @@ def air_state(atm: Atmosphere, h_m) -> AirState:
           finite everywhere; at a layer base they are those of the layer above.
     """
     require_x64()
-    h_m = _f64(h_m)
+    h_m = f64(h_m)
     R = atm.R_J_kgK
     if atm.model == "us76":
         p, T = _us76_p_T(h_m, R)

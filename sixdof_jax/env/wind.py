@@ -18,7 +18,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from sixdof_jax._checks import concrete_or_none, vec3
+from sixdof_jax._checks import concrete_or_none, f64, vec3
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
 
@@ -26,9 +26,6 @@ __all__ = ["NoWind", "SteadyWind", "LinearShearWind", "ProfileWind", "wind_NED"]
 
 Array = Any
 
-
-def _f64(x) -> Array:
-    return jnp.asarray(x, dtype=jnp.float64)
 
 
 @pytree_dataclass
@@ -50,7 +47,7 @@ class SteadyWind:
     v_NED_m_s: Array
 
     def __call__(self, h_m) -> Array:
-        return _f64(self.v_NED_m_s)
+        return f64(self.v_NED_m_s)
 
     @classmethod
     def create(cls, v_NED) -> "SteadyWind":
@@ -66,12 +63,12 @@ class LinearShearWind:
     h_ref_m: Array = 0.0
 
     def __call__(self, h_m) -> Array:
-        return _f64(self.v0_NED_m_s) + _f64(self.dv_dh_NED_1_s) * (_f64(h_m) - self.h_ref_m)
+        return f64(self.v0_NED_m_s) + f64(self.dv_dh_NED_1_s) * (f64(h_m) - self.h_ref_m)
 
     @classmethod
     def create(cls, v0_NED, dv_dh_NED, h_ref_m=0.0) -> "LinearShearWind":
         return cls(v0_NED_m_s=vec3("v0_NED", v0_NED), dv_dh_NED_1_s=vec3("dv_dh_NED", dv_dh_NED),
-                   h_ref_m=_f64(h_ref_m))
+                   h_ref_m=f64(h_ref_m))
 
 
 @pytree_dataclass
@@ -88,8 +85,8 @@ class ProfileWind:
         # interval k with h_k <= h < h_{k+1}. Clamp h to the table with strict where's, not
         # clip, so that at a knot the derivative is a one-sided slope rather than clip's
         # half-slope at ties.
-        h_m = _f64(h_m)
-        h_tab, v_tab = _f64(self.h_m), _f64(self.v_NED_m_s)
+        h_m = f64(h_m)
+        h_tab, v_tab = f64(self.h_m), f64(self.v_NED_m_s)
         h_c = jnp.where(h_m < h_tab[0], h_tab[0], jnp.where(h_m > h_tab[-1], h_tab[-1], h_m))
         k = jnp.clip(jnp.searchsorted(h_tab, h_c, side="right") - 1, 0, h_tab.shape[0] - 2)
         w = (h_c - h_tab[k]) / (h_tab[k + 1] - h_tab[k])
@@ -97,7 +94,7 @@ class ProfileWind:
 
     @classmethod
     def create(cls, h_m, v_NED) -> "ProfileWind":
-        h, v = _f64(h_m), _f64(v_NED)
+        h, v = f64(h_m), f64(v_NED)
         if h.ndim != 1 or h.shape[0] < 2:
             raise ValueError(f"h_m must have shape (n,) with n >= 2, got {h.shape}")
         if v.shape != (h.shape[0], 3):

@@ -13,8 +13,9 @@ from __future__ import annotations
 import difflib
 import math
 
-import jax.numpy as jnp
 import numpy as np
+
+from sixdof_jax._checks import f64  # noqa: F401  (re-exported: builders use reader.f64)
 
 __all__ = ["CaseError", "Table", "FT_M", "SLUG_KG", "SLUG_FT2", "DEG", "typename", "hint", "f64"]
 
@@ -184,5 +185,3 @@ def _shape_words(s) -> str:
     return f"a {s[0]}x{s[1]} array" if s[0] > 0 else f"an array of rows of {s[1]}"
 
 
-def f64(x):
-    return jnp.asarray(x, dtype=jnp.float64)
