@@ -8,7 +8,8 @@ it reads its settings from the project's ``fun3d.nml`` the way FUN3D would.
 Module state (reset with :func:`reset`):
 
 * ``CALLS``: ``(name, payload)`` for each call, in order.
-* ``FAULTS``: ``{"iterate": n}`` raises in the n-th ``iterate`` call since the reset.
+* ``FAULTS``: ``{"iterate": n}`` raises in the n-th ``iterate`` call since the reset;
+  with ``"rank": r`` only on MPI rank r (of the communicator given to ``initialize_project``).
 * ``OVERRIDE``: ``{"nodes_F": (N, 3), "forces_F": (N, 3)}`` fixes the surface and its nodal
   forces in grid axes (the solver then reports them moved by the current transform).
 * ``STATE``: boundary values set through ``interface`` and the iterate counter.
@@ -16,14 +17,20 @@ Module state (reset with :func:`reset`):
 For a fake running inside another process (a served backend), two environment variables:
 
 * ``FAKE_FUN3D_FAULTS``: a JSON object put into ``FAULTS`` at import and at each reset
-  (``{"iterate": 14}``);
+  (``{"iterate": 14}``, ``{"iterate": 14, "rank": 1}``);
 * ``FAKE_FUN3D_LOG``: a file to which every call is appended as one JSON line
-  ``[name, payload]`` (arrays as nested lists, doubles exactly), so a test reads what the
-  solver was handed.
+  ``[name, payload, rank]`` (arrays as nested lists, doubles exactly; ``rank`` the process's
+  MPI world rank, 0 without MPI), so a test reads what the solver was handed on each rank.
+
+On several MPI ranks (a communicator of size N given to ``initialize_project``), rank r owns
+the surface nodes ``r::N`` of the mesh: ``extract_surface_num``/``extract_surface``/
+``extract_forces`` return that rank's nodes only, as FUN3D returns each rank's partition; the
+driver sums the loads. Like FUN3D, it writes one restart file, on rank 0, read by every rank.
 """
 
 import json
 import os
+import sys
 
 
 class _Calls(list):
@@ -33,8 +40,16 @@ class _Calls(list):
         super().append(item)
         path = os.environ.get("FAKE_FUN3D_LOG")
         if path:
-            with open(path, "a") as fh:
-                fh.write(json.dumps([item[0], _plain(item[1])]) + "\n")
+            with open(path, "a") as fh:  # one write of one line: ranks may share the file
+                fh.write(json.dumps([item[0], _plain(item[1]), world_rank()]) + "\n")
+
+
+def world_rank():
+    """This process's MPI world rank if MPI is up (FUN3D is an MPI program), else 0."""
+    mpi = sys.modules.get("mpi4py.MPI")
+    if mpi is not None and mpi.Is_initialized() and not mpi.Is_finalized():
+        return mpi.COMM_WORLD.Get_rank()
+    return 0
 
 
 def _plain(v):

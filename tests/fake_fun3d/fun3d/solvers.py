@@ -10,7 +10,11 @@ forces with exactly that total force and moment about the moment centre). Report
 coordinates and forces are in the moved (observer) frame, as FUN3D's moved grid.
 
 The restart file ``<project_rootname>.flow`` (JSON) holds the step, the lagged coefficients and
-the previous transform; it is written every ``restart_write_freq`` steps and at ``post``.
+the previous transform; it is written every ``restart_write_freq`` steps and at ``post``, by
+rank 0 (one file for all ranks; each rank computes the same flow state here).
+
+On a communicator of size N, rank r owns the surface nodes ``r::N`` (its partition): the
+extract calls return those only.
 """
 
 import json
@@ -53,6 +57,7 @@ class Flow:
 
     def initialize_project(self, comm=None):
         CALLS.append(("initialize_project", comm))
+        self.rank, self.size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
         self.nml = _namelist("fun3d.nml")
         self.cwd = os.getcwd()
 
@@ -73,6 +78,7 @@ class Flow:
     def initialize_grid(self):
         CALLS.append(("initialize_grid", None))
         self.nodes_F = np.asarray(OVERRIDE.get("nodes_F", _mesh()), float)
+        self.mine = slice(self.rank, None, self.size)  # this rank's partition
 
     def initialize_solution(self):
         CALLS.append(("initialize_solution", None))
@@ -93,7 +99,8 @@ class Flow:
     def iterate(self):
         CALLS.append(("iterate", self.step + 1))
         STATE["n_iterate"] += 1
-        if FAULTS.get("iterate") == STATE["n_iterate"]:
+        if FAULTS.get("iterate") == STATE["n_iterate"] and FAULTS.get("rank", self.rank) == \
+                self.rank:
             raise RuntimeError(f"fake FUN3D: the linear solver diverged at iterate call "
                                f"{STATE['n_iterate']}")
         T = self.T if self.T is not None else np.eye(4)
@@ -129,6 +136,8 @@ class Flow:
             self._write_restart()
 
     def _write_restart(self):
+        if self.rank != 0:
+            return
         with open(os.path.join(self.cwd, self.nml["project_rootname"] + ".flow"), "w") as fh:
             json.dump({"step": self.step, "C_lag": [float(c) for c in self.C_lag],
                        "T_prev": self.T_prev.tolist()}, fh)
@@ -152,18 +161,18 @@ class Flow:
 
     def extract_surface_num(self, body=1):
         CALLS.append(("extract_surface_num", body))
-        return self.nodes_F.shape[0]
+        return self.nodes_F[self.mine].shape[0]
 
     def extract_surface(self, n, body=1):
         CALLS.append(("extract_surface", (n, body)))
         T = self.T if self.T is not None else np.eye(4)
-        x_O = self.nodes_F @ T[:3, :3].T + T[:3, 3]
+        x_O = self.nodes_F[self.mine] @ T[:3, :3].T + T[:3, 3]
         return x_O[:, 0].copy(), x_O[:, 1].copy(), x_O[:, 2].copy()
 
     def extract_forces(self, n, body=1):
         CALLS.append(("extract_forces", (n, body)))
         T = self.T if self.T is not None else np.eye(4)
-        f_O = self._loads_F()[1] @ T[:3, :3].T
+        f_O = self._loads_F()[1][self.mine] @ T[:3, :3].T
         return f_O[:, 0].copy(), f_O[:, 1].copy(), f_O[:, 2].copy()
 
     def post(self):
