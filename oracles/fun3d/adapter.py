@@ -19,7 +19,7 @@ Two assumptions, isolated here:
   turns them back to the grid frame F with the transform it applied.
 
 The restart files FUN3D writes are ``<project_rootname>.flow`` in the project directory
-(``RESTART_SUFFIXES``); checkpoints copy them.
+(``RESTART_SUFFIXES``), one file for all ranks; checkpoints copy them (on rank 0).
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ import os
 import shutil
 
 import numpy as np
+
+from .mpi import failed_ranks
 
 __all__ = ["Fun3dAdapter", "Fun3dMissingError", "Fun3dApiError", "EXPECTED_API",
            "RESTART_SUFFIXES"]
@@ -81,6 +83,7 @@ class Fun3dAdapter:
         self.project_dir = os.path.abspath(project_dir)
         self.rootname = project_rootname
         self.comm = comm
+        self.rank = 0 if comm is None else comm.Get_rank()
         self.options = dict(options or {})
         try:
             solvers = importlib.import_module("fun3d.solvers")
@@ -158,9 +161,10 @@ class Fun3dAdapter:
         return [os.path.join(self.project_dir, self.rootname + s) for s in RESTART_SUFFIXES]
 
     def save_restart(self, dst):
-        """Copy the solver's current restart files into the folder ``dst``."""
+        """Copy the solver's current restart files into the folder ``dst`` (rank 0: FUN3D
+        writes one restart file for all ranks)."""
         os.makedirs(dst, exist_ok=True)
-        for p in self.restart_files():
+        for p in self.restart_files() if self.rank == 0 else ():
             if not os.path.exists(p):
                 raise FileNotFoundError(
                     f"FUN3D restart file {p} does not exist: the solver writes it every "
@@ -168,6 +172,16 @@ class Fun3dAdapter:
             shutil.copy2(p, dst)
 
     def load_restart(self, src):
-        """Copy restart files from the folder ``src`` back into the project directory."""
-        for p in self.restart_files():
-            shutil.copy2(os.path.join(src, os.path.basename(p)), p)
+        """Copy restart files from the folder ``src`` back into the project directory (rank 0;
+        the other ranks wait for it, so that none starts reading a half-copied file)."""
+        error = None
+        try:
+            for p in self.restart_files() if self.rank == 0 else ():
+                shutil.copy2(os.path.join(src, os.path.basename(p)), p)
+        except OSError as e:
+            error = e
+        # every rank waits here, failed or not (a barrier rank 0 would skip when it failed)
+        if failed_ranks(self.comm, error is not None) and error is None:
+            raise RuntimeError(f"MPI rank 0 could not copy the restart files back from {src}")
+        if error is not None:
+            raise error

@@ -31,9 +31,11 @@ import numpy as np
 from ..interface import STATUS_OK, OracleReply
 from . import loads as _loads
 from .adapter import Fun3dAdapter
+from .mpi import failed_ranks, sum_over_ranks
 from .request import substeps
 
-__all__ = ["Fun3dBackend", "Fun3dConfigError", "Fun3dSolverError", "Fun3dStepError",
+__all__ = ["Fun3dBackend", "Fun3dConfigError", "Fun3dSolverError", "Fun3dPeerError",
+           "Fun3dStepError",
            "read_namelist", "check_moving_body", "check_project"]
 
 
@@ -43,6 +45,10 @@ class Fun3dConfigError(ValueError):
 
 class Fun3dSolverError(RuntimeError):
     """FUN3D failed while advancing a step."""
+
+
+class Fun3dPeerError(Fun3dSolverError):
+    """FUN3D failed on another MPI rank in this step (that rank's error is the one to read)."""
 
 
 class Fun3dStepError(ValueError):
@@ -129,7 +135,8 @@ class Fun3dBackend:
         mach_ref: the CFD's reference Mach number (default: ``mach_number`` of fun3d.nml).
         namelist: namelist file name.
         checkpoint_every: save restart files every N answered steps (0: never automatically).
-        comm: an MPI communicator or ``None``.
+        comm: an MPI communicator or ``None``. On several ranks each rank's FUN3D returns its
+            own partition's surface nodes; the force and moment are summed over the ranks.
         adapter: a ready :class:`~oracles.fun3d.adapter.Fun3dAdapter` (tests), else built here.
         start: start the solver now (default); ``False``: at the first step, or from the
             restart files at :meth:`load_state`.
@@ -163,6 +170,8 @@ class Fun3dBackend:
         self.dt_fs_nd = float(nml["time_step_nondim"]) if "time_step_nondim" in nml else None
         self.last_t_nd = None
         self.checkpoint_every = int(checkpoint_every)
+        self.comm = comm
+        self.rank = 0 if comm is None else comm.Get_rank()
         self.adapter = adapter or Fun3dAdapter(self.project_dir, root, comm=comm,
                                                options={"restart_write_freq": 1})
         # start=False defers the solver's start to the first step (a restore starts it from
@@ -173,6 +182,7 @@ class Fun3dBackend:
         self.last_reply = None
         self.last_checkpoint = None
         self.broken = None
+        self.broken_by_peer = False  # broken because another MPI rank failed
 
     # -- the oracle ------------------------------------------------------------------------
     def evaluate(self, request) -> OracleReply:
@@ -180,7 +190,8 @@ class Fun3dBackend:
         if n == self.last_step and self.last_reply is not None:
             return self.last_reply
         if self.broken is not None:
-            raise Fun3dSolverError(f"{self.broken}; restore a checkpoint before asking again")
+            raise (Fun3dPeerError if self.broken_by_peer else Fun3dSolverError)(
+                f"{self.broken}; restore a checkpoint before asking again")
         if n != self.last_step + 1:
             raise Fun3dStepError(
                 f"FUN3D backend: asked for step {n}, but the flow is at step {self.last_step}: "
@@ -193,6 +204,7 @@ class Fun3dBackend:
             raise ValueError(f"the request has {sub.PR.shape[1]} jets, the backend was given "
                              f"{len(self.jet_bc)} jet boundaries (jet_bc={self.jet_bc})")
         self._check_time_step(sub)
+        failure = None
         for j in range(sub.k):
             try:
                 self.adapter.set_transform(sub.T_nd[j], self.body)
@@ -200,15 +212,24 @@ class Fun3dBackend:
                     self.adapter.set_jet(ibc, sub.PR[j, i], sub.TR[j, i])
                 self.adapter.advance()
             except Exception as e:  # the solver's own error, with where it happened
-                where = (f"FUN3D failed at step {n}, substep {j + 1} of {sub.k}: "
-                         f"{type(e).__name__}: {e}")
-                self.broken = where
-                hint = ("no checkpoint yet: restart the run" if self.last_checkpoint is None
-                        else f"the last checkpoint is step {self.last_checkpoint}: "
-                             f"restore({self.last_checkpoint}) and ask for step "
-                             f"{self.last_checkpoint + 1}")
-                raise Fun3dSolverError(f"{where}; {hint}") from e
-        C = self.coefficients(sub.T_nd[-1], request.fc.Q)
+                failure = (f"FUN3D failed at step {n}, substep {j + 1} of {sub.k}: "
+                           f"{type(e).__name__}: {e}", e)
+                break
+        if failure is None:
+            try:
+                FM = self.loads(sub.T_nd[-1])
+            except Exception as e:  # noqa: BLE001
+                failure = (f"FUN3D failed at step {n}, reading the surface loads: "
+                           f"{type(e).__name__}: {e}", e)
+        # every rank gets here, failed or not, before the loads' sum (a collective call that
+        # a failed rank would otherwise skip, leaving the others waiting in it)
+        peers = failed_ranks(self.comm, failure is not None)
+        if failure is not None:
+            self._fail(*failure)
+        if peers:
+            self._fail(f"FUN3D failed at step {n} on MPI rank {peers[0]} of "
+                       f"{self.comm.Get_size()}", None, peer=True)
+        C = self.coefficients_of(sum_over_ranks(self.comm, FM), request.fc.Q)
         reply = OracleReply(C=C, status=STATUS_OK, diagnostics={"substeps": sub.k})
         self.last_step, self.last_reply = n, reply
         self.last_t_nd = None if sub.t_nd is None else float(sub.t_nd[-1])
@@ -227,13 +248,30 @@ class Fun3dBackend:
                 f"but fun3d.nml sets time_step_nondim = {self.dt_fs_nd:.6g}: make Δt/k "
                 "a_ref L_grid/L_ref equal to it")
 
-    def coefficients(self, T_last, Q) -> np.ndarray:
-        """POST2 coefficients about the CG on the current dynamic pressure ``Q`` [Pa]."""
+    def _fail(self, where, error, *, peer=False):
+        self.broken, self.broken_by_peer = where, peer
+        hint = ("no checkpoint yet: restart the run" if self.last_checkpoint is None
+                else f"the last checkpoint is step {self.last_checkpoint}: "
+                     f"restore({self.last_checkpoint}) and ask for step "
+                     f"{self.last_checkpoint + 1}")
+        raise (Fun3dPeerError if peer else Fun3dSolverError)(f"{where}; {hint}") from error
+
+    def loads(self, T_last) -> np.ndarray:
+        """``[F, M]`` (6,) of this rank's surface nodes: grid axes, about the CG."""
         x_O, f_O = self.adapter.surface(self.body)
         x_F, f_F = _loads.to_grid_frame(np.asarray(T_last, float), x_O, f_O)
-        F_F, M_F = _loads.integrate(x_F, f_F, self.r_cg_grid)
-        C_cfd = _loads.coefficients_B(F_F, M_F, 0.5 * self.mach_ref**2, self.S, self.L)
+        return np.concatenate(_loads.integrate(x_F, f_F, self.r_cg_grid))
+
+    def coefficients_of(self, FM, Q) -> np.ndarray:
+        """POST2 coefficients of the loads ``[F, M]`` on the current dynamic pressure ``Q``."""
+        C_cfd = _loads.coefficients_B(FM[:3], FM[3:], 0.5 * self.mach_ref**2, self.S, self.L)
         return C_cfd * (self.q_ref / float(Q))
+
+    def coefficients(self, T_last, Q) -> np.ndarray:
+        """POST2 coefficients about the CG on the current dynamic pressure ``Q`` [Pa]. On
+        several ranks each rank integrates its own nodes and the six numbers are summed (not
+        the nodes gathered): every rank holds the same total, hence the same answer."""
+        return self.coefficients_of(sum_over_ranks(self.comm, self.loads(T_last)), Q)
 
     # -- checkpoints -------------------------------------------------------------------------
     def _dir(self, step):
@@ -265,6 +303,8 @@ class Fun3dBackend:
             raise Fun3dStepError("nothing to checkpoint: the FUN3D backend has answered no "
                                  "step yet")
         self.adapter.save_restart(d)
+        if self.rank != 0:  # the same answer on every rank: rank 0 writes it
+            return
         with open(os.path.join(d, "reply.json"), "w", encoding="utf-8") as fh:
             json.dump({"step": self.last_step, "C": [float(c) for c in self.last_reply.C],
                        "t_nd": self.last_t_nd}, fh)
@@ -299,8 +339,13 @@ class Fun3dBackend:
             self.adapter.stop()
         except Exception:  # a crashed solver may not finish cleanly; the restart replaces it
             self.adapter.flow = None
-        self.adapter.load_restart(d)
-        self.adapter.start(restart=True)
+        try:
+            self.adapter.load_restart(d)
+            self.adapter.start(restart=True)
+        except Exception as e:  # no solver, or a half-started one: no step before a restore
+            self.broken = f"restore from {d} failed: {type(e).__name__}: {e}"
+            self.broken_by_peer = False
+            raise
         self.last_step = int(saved["step"])
         self.last_t_nd = saved.get("t_nd")
         self.last_reply = OracleReply(C=np.asarray(saved["C"], float), status=STATUS_OK,

@@ -96,6 +96,8 @@ class ServedFun3d:
     Arguments:
         project_dir: the FUN3D project directory (``fun3d.nml``, ``moving_body.input``, grid).
         namelist: the namelist's file name in it (server side only: a client names no files).
+        comm: the MPI communicator FUN3D runs on (this rank's, under ``mpiexec -n N``:
+            ``oracles/fun3d/mpi.py``), or ``None``.
         options: reference quantities fixed on the server (``--set``), see
             :func:`validate_reference`; the client's init config supplies the others.
 
@@ -106,7 +108,8 @@ class ServedFun3d:
 
     stateless = False
 
-    def __init__(self, project_dir, *, namelist="fun3d.nml", **options):
+    def __init__(self, project_dir, *, namelist="fun3d.nml", comm=None, **options):
+        self.comm = comm
         self.project_dir = os.path.abspath(str(project_dir))
         self.namelist = str(namelist)
         if os.sep in self.namelist or self.namelist in ("", ".", ".."):
@@ -115,7 +118,7 @@ class ServedFun3d:
         self.fixed = validate_reference(options, "--set")
         self.nml = check_project(self.project_dir, self.namelist, self.fixed.get("body", 1))
         # the module and its API, checked now (a missing fun3d fails the server's start)
-        Fun3dAdapter(self.project_dir, self.nml["project_rootname"])
+        Fun3dAdapter(self.project_dir, self.nml["project_rootname"], comm=comm)
         self.backend = None
         self.checkpoint_step = None
 
@@ -148,7 +151,7 @@ class ServedFun3d:
             check_project(self.project_dir, self.namelist, values["body"])
         self.values = values
         self.backend = Fun3dBackend(self.project_dir, namelist=self.namelist, checkpoint_every=0,
-                                    start=False, **values)
+                                    start=False, comm=self.comm, **values)
         return {"project": os.path.basename(self.project_dir),
                 "rootname": self.nml["project_rootname"], "mach_ref": self.backend.mach_ref,
                 "dt_fs_nd": self.backend.dt_fs_nd, "jet_bc": list(self.backend.jet_bc),
@@ -169,7 +172,7 @@ class ServedFun3d:
         be = self._ready()
         try:
             return be.evaluate(request)
-        except Fun3dSolverError:
+        except Fun3dSolverError as e:
             if be.broken is None:
                 raise
             hint = ("no checkpoint yet in this session: restart the run" if
@@ -177,7 +180,7 @@ class ServedFun3d:
                     f"the last checkpoint is of step {self.checkpoint_step}: restore it (over the "
                     "wire; also after restarting the server) and continue from step "
                     f"{self.checkpoint_step + 1}")
-            raise Fun3dSolverError(f"{be.broken}; {hint}") from None
+            raise type(e)(f"{be.broken}; {hint}") from None  # Fun3dPeerError stays one
 
     def checkpoint(self, path) -> None:
         """Copy the solver's restart files and the last answer into the empty folder ``path``."""

@@ -22,7 +22,7 @@ BACKENDS = ("anf", "siad", "lagging", "fun3d")
 SOLVER_BACKENDS = ("fun3d",)
 
 
-def make_backend(name: str, project=None, **options):
+def make_backend(name: str, project=None, comm=None, **options):
     """A new backend object by name.
 
     Arguments:
@@ -30,6 +30,7 @@ def make_backend(name: str, project=None, **options):
             test backend, options as for :class:`oracles.lagging.LaggingOracle`) or ``"fun3d"``
             (FUN3D through its Python API, :class:`oracles.fun3d.served.ServedFun3d`).
         project: the FUN3D project directory (``fun3d`` only, and required there).
+        comm: the MPI communicator FUN3D runs on (``fun3d`` only; ``oracles/fun3d/mpi.py``).
         options: keyword options for the backend.
 
     Raises:
@@ -45,9 +46,12 @@ def make_backend(name: str, project=None, **options):
         from ..fun3d.served import ServedFun3d
 
         try:
-            return ServedFun3d(project, **options)
+            return ServedFun3d(project, comm=comm, **options)
         except TypeError as e:
             raise ValueError(f"backend 'fun3d': {e}") from None
+    if comm is not None:
+        raise ValueError(f"backend {name!r} is one process: only {', '.join(SOLVER_BACKENDS)} "
+                         "runs on several MPI ranks")
     if project is not None:
         raise ValueError(f"backend {name!r} takes no --project (only {', '.join(SOLVER_BACKENDS)} "
                          "does)")
