@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-sessions", type=int, default=None,
                    help="concurrent sessions (default 64; a flow solver: 1, the only value)")
     p.add_argument("--idle-timeout", type=float, default=300.0)
+    p.add_argument("--mpi-silence", type=float, default=None, metavar="S",
+                   help="under mpiexec -n N (--oracle fun3d): seconds a follower rank waits "
+                        "without word from rank 0 before it aborts the job (default 120)")
 
 
 def _one_line(e) -> str:
@@ -83,27 +86,113 @@ def run(args) -> int:
             checkpoint_dir = project / "wire_checkpoints"
     elif max_sessions is None:
         max_sessions = 64
-    try:
-        make_backend(args.oracle, project=project, **options)  # fail before listening
-        server = OracleServer(lambda: make_backend(args.oracle, project=project, **options),
-                              name=args.oracle, host=args.host, port=args.port, token=token,
-                              checkpoint_dir=checkpoint_dir, max_sessions=max_sessions,
-                              idle_timeout=args.idle_timeout)
-    except (ValueError, OSError) as e:
-        print(f"error: {_one_line(e)}", file=sys.stderr)
+    if args.mpi_silence is not None and not args.mpi_silence > 0:
+        print(f"error: --mpi-silence must be > 0 seconds, got {args.mpi_silence:g}",
+              file=sys.stderr)
         return 2
-    except (ImportError, RuntimeError) as e:  # fun3d: the module is missing or lacks a call
-        print(f"error: {type(e).__name__}: {_one_line(e)}", file=sys.stderr)
+    comm = None
+    if args.oracle in SOLVER_BACKENDS:
+        from ..fun3d import mpi
+
+        try:
+            comm = mpi.world()  # None: one process (no mpiexec, -n 1, or no mpi4py)
+        except RuntimeError as e:
+            print(f"error: {_one_line(e)}", file=sys.stderr)
+            return 2
+    elif (launched_size := _launched_size()) not in (None, 1):
+        print(f"error: --oracle {args.oracle} is one process, but this is one of "
+              f"{launched_size} MPI ranks: run it without mpiexec (only "
+              f"{', '.join(SOLVER_BACKENDS)} runs on several ranks)", file=sys.stderr)
         return 2
+
+    def make():
+        return make_backend(args.oracle, project=project, comm=comm, **options)
+
+    if comm is None:
+        return _serve(args, make, token, checkpoint_dir, max_sessions)
+    return _serve_ranks(args, comm, make, token, checkpoint_dir, max_sessions)
+
+
+def _launched_size():
+    from ..fun3d.mpi import launched_size
+
+    return launched_size()
+
+
+def _setup_error(e) -> str:
+    if isinstance(e, (ValueError, OSError)):
+        return _one_line(e)
+    return f"{type(e).__name__}: {_one_line(e)}"  # fun3d: the module or a call is missing
+
+
+def _server(args, factory, token, checkpoint_dir, max_sessions):
+    return OracleServer(factory, name=args.oracle, host=args.host, port=args.port, token=token,
+                        checkpoint_dir=checkpoint_dir, max_sessions=max_sessions,
+                        idle_timeout=args.idle_timeout)
+
+
+def _ready(args, server, checkpoint_dir, extra=""):
     host, port = server.address
     if checkpoint_dir is not None:
         print(f"sixdof-wire: checkpoints in {checkpoint_dir}", flush=True)
-    print(f"sixdof-wire: listening on {host}:{port} backend={args.oracle}", flush=True)
+    print(f"sixdof-wire: listening on {host}:{port} backend={args.oracle}{extra}", flush=True)
+
+
+def _serve(args, make, token, checkpoint_dir, max_sessions) -> int:
+    """One process: this one serves."""
+    try:
+        make()  # fail before listening
+        server = _server(args, make, token, checkpoint_dir, max_sessions)
+    except (ValueError, OSError, ImportError, RuntimeError) as e:
+        print(f"error: {_setup_error(e)}", file=sys.stderr)
+        return 2
+    _ready(args, server, checkpoint_dir)
     try:
         server.serve_forever()
     except KeyboardInterrupt:
         pass
     return 0
+
+
+def _serve_ranks(args, comm, make, token, checkpoint_dir, max_sessions) -> int:
+    """Under ``mpiexec -n N``: rank 0 serves, the others follow its broadcasts
+    (``oracles/fun3d/mpi.py``)."""
+    import threading
+
+    from ..fun3d import mpi
+
+    ranks = mpi.Ranks(comm)
+    try:  # every rank checks its setup before rank 0 listens
+        make()
+        err = None
+    except (ValueError, OSError, ImportError, RuntimeError) as e:
+        err = _setup_error(e)
+    failed = [(r, e) for r, e in enumerate(ranks.allgather(err)) if e is not None]
+    if failed:
+        if ranks.rank == 0:
+            r, e = failed[0]
+            print(f"error: {e} (MPI rank {r} of {ranks.size})", file=sys.stderr)
+        return 2
+    if ranks.rank != 0:
+        return mpi.follow(ranks, make, silence_s=args.mpi_silence or mpi.SILENCE_S)
+    lock = threading.Lock()
+    heartbeat = mpi.Heartbeat(ranks, lock)
+    try:
+        try:
+            server = _server(args, lambda: mpi.Collective(ranks, make, lock), token,
+                             checkpoint_dir, max_sessions)
+        except (ValueError, OSError, ImportError, RuntimeError) as e:
+            print(f"error: {_setup_error(e)}", file=sys.stderr)
+            return 2
+        _ready(args, server, checkpoint_dir,
+               f" mpi_ranks={ranks.size} (rank 0 serves; ranks 1-{ranks.size - 1} follow)")
+        try:
+            server.serve_forever()
+        except KeyboardInterrupt:
+            pass
+        return 0
+    finally:
+        heartbeat.stop()  # the followers exit
 
 
 def main(argv=None) -> int:
