@@ -198,14 +198,20 @@ class Fun3dBackend:
                 f"it answers step {self.last_step} again (cached) or step {self.last_step + 1} "
                 "next; any other step needs restore()")
         sub = substeps(request)
+        failure = None
         if self.adapter.flow is None:
-            self.adapter.start(restart=False)
+            try:
+                self.adapter.start(restart=False)
+            except Exception as e:  # noqa: BLE001
+                if self.comm is None:  # one process: the next request starts it again
+                    raise
+                # several ranks: all must reach the agreement below, and all end up broken
+                failure = (f"FUN3D failed to start at step {n}: {type(e).__name__}: {e}", e)
         if sub.PR.shape[1] != len(self.jet_bc):
             raise ValueError(f"the request has {sub.PR.shape[1]} jets, the backend was given "
                              f"{len(self.jet_bc)} jet boundaries (jet_bc={self.jet_bc})")
         self._check_time_step(sub)
-        failure = None
-        for j in range(sub.k):
+        for j in range(sub.k if failure is None else 0):
             try:
                 self.adapter.set_transform(sub.T_nd[j], self.body)
                 for i, ibc in enumerate(self.jet_bc):
