@@ -31,7 +31,8 @@ import time
 import numpy as np
 
 __all__ = ["world", "launched_size", "Ranks", "Collective", "Heartbeat", "follow",
-           "failed_ranks", "sum_over_ranks", "encode_request", "decode_request", "HEARTBEAT_S", "SILENCE_S"]
+           "failed_ranks", "sum_over_ranks", "encode_request", "decode_request", "HEARTBEAT_S",
+           "SILENCE_S"]
 
 HEARTBEAT_S = 1.0  #: rank 0's ping period while idle [s]
 SILENCE_S = 120.0  #: default: a follower aborts the job after this long without word [s]

@@ -346,6 +346,21 @@ def test_setup_errors_under_mpiexec(tmp_path):
     assert "\n" not in err and err.startswith("error: FUN3D project directory") and \
         err.endswith("(MPI rank 0 of 2)"), err
     assert "listening" not in r.stdout
+    # a setup error on rank 1 only (its Python has no fun3d): rank 0 says so, none listens
+    good = tmp_path / "good"
+    good.mkdir()
+    (good / "fun3d.nml").write_text(_nml(1.0))
+    (good / "moving_body.input").write_text(MOVING)
+    serve = [sys.executable, "-m", "oracles.wire.server", "--oracle", "fun3d", "--project",
+             str(good)]
+    r = subprocess.run([_mpiexec(), "-n", "1", "-env", "PYTHONPATH", os.pathsep.join([ROOT, FAKE]),
+                        *serve, ":", "-n", "1", "-env", "PYTHONPATH", ROOT, *serve],
+                       capture_output=True, text=True, timeout=60, env=_env())
+    err = r.stderr.strip()
+    assert r.returncode == 2 and "listening" not in r.stdout, (r.returncode, err)
+    assert "\n" not in err and err.startswith("error: Fun3dMissingError: the FUN3D backend needs "
+                                              "FUN3D's Python module 'fun3d'") and \
+        err.endswith("(MPI rank 1 of 2)"), err
     r = _run(2, ["--oracle", "anf"], _env())
     assert r.returncode == 2 and "listening" not in r.stdout
     assert "error: --oracle anf is one process, but this is one of 2 MPI ranks" in r.stderr
