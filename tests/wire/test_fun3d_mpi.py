@@ -175,6 +175,7 @@ def runs(tmp_path_factory):
 
     # one process: every node on one rank (-n 1 behaves as without mpiexec)
     with _server(1, project("one"), base / "one.jsonl") as srv:
+        ranks_one = _ranks(srv.proc.pid)
         out["ready_one"] = list(srv.lines)
         c = WireClient(srv.address, timeout=TIMEOUT)
         out["info_one"] = c.init({})["info"]
@@ -182,6 +183,9 @@ def runs(tmp_path_factory):
         c.close()
         _wait_posts(base / "one.jsonl", 1)
     out["calls_one"] = _calls(base / "one.jsonl")
+    # ServerProcess.stop (SIGTERM to mpiexec's group; MPICH's ranks sit in sessions of their
+    # own, and mpiexec forwards the signal to them)
+    out["rc_stop"] = _gone(srv, ranks_one)
 
     # two ranks, checkpointed after step 2; stopped by an interrupt of rank 0 only
     two = project("two")
@@ -324,6 +328,7 @@ def test_a_fault_on_rank_1_reaches_the_client(runs):
 
 
 def test_no_rank_is_left_behind(runs):
+    assert runs["rc_stop"] is not None  # ServerProcess.stop: mpiexec and its rank ended
     assert runs["rc_sigint"] == 0  # rank 0 stopped; it told rank 1, which exited too
     assert runs["rc_sigkill"] != 0  # rank 0 died; the launcher ended rank 1
     # rank 0 frozen: rank 1 heard nothing for --mpi-silence 2 s and aborted the job
