@@ -222,6 +222,26 @@ def runs(tmp_path_factory):
         _end(srv, ranks)
     out["calls_res"] = _calls(base / "two_restored.jsonl")
 
+    # rank 1's solver fails to start (at step 0); then rank 0 is interrupted
+    srv = _server(2, project("nostart"), base / "nostart.jsonl",
+                  faults={"initialize_solution": 1, "rank": 1})
+    ranks = _ranks(srv.proc.pid)
+    try:
+        c = WireClient(srv.address, timeout=TIMEOUT)
+        c.init({})
+        errors = []
+        for _ in range(2):
+            with pytest.raises(WireError) as e:
+                c.step(reqs[0], 0)
+            errors.append(e.value)
+        out["start_errors"] = errors
+        c.close()
+        _wait_posts(base / "nostart.jsonl", 1)  # rank 0's solver, which had started
+        os.kill(ranks[0], signal.SIGINT)
+        out["rc_nostart"] = _gone(srv, ranks)
+    finally:
+        _end(srv, ranks)
+
     # rank 1's solver fails in step 2; restore step 1; then rank 0 freezes (SIGSTOP)
     faults = {"iterate": FAULT_STEP * K + 1, "rank": 1}
     srv = _server(2, project("fault"), base / "fault.jsonl", faults=faults,
@@ -325,6 +345,18 @@ def test_a_fault_on_rank_1_reaches_the_client(runs):
         "substep 1" in str(again) and "restore it" in str(again), str(again)
     # after the restore both ranks are back at step 1 and answer as the uninterrupted run
     np.testing.assert_array_equal(np.array(runs["C_fault"]), np.array(runs["C_two"]))
+
+
+def test_a_start_failure_on_rank_1_reaches_the_client(runs):
+    first, again = runs["start_errors"]
+    print("\nclient saw:", first)
+    assert first.code == "backend" and first.step == 0
+    assert "backend failed at step 0: Fun3dSolverError: on MPI rank 1 of 2: FUN3D failed to " \
+        "start at step 0: RuntimeError: fake FUN3D: cannot read the grid at start 1; no " \
+        "checkpoint yet in this session: restart the run" in str(first), str(first)
+    # rank 0's solver started, rank 1's did not: both refuse the step again, none hangs
+    assert "on MPI rank 1 of 2: FUN3D failed to start at step 0" in str(again), str(again)
+    assert runs["rc_nostart"] == 0
 
 
 def test_no_rank_is_left_behind(runs):

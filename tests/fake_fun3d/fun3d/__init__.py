@@ -9,10 +9,11 @@ Module state (reset with :func:`reset`):
 
 * ``CALLS``: ``(name, payload)`` for each call, in order.
 * ``FAULTS``: ``{"iterate": n}`` raises in the n-th ``iterate`` call since the reset;
-  with ``"rank": r`` only on MPI rank r (of the communicator given to ``initialize_project``).
+  ``{"initialize_solution": n}`` in the n-th start; with ``"rank": r`` only on MPI rank r (of
+  the communicator given to ``initialize_project``).
 * ``OVERRIDE``: ``{"nodes_F": (N, 3), "forces_F": (N, 3)}`` fixes the surface and its nodal
   forces in grid axes (the solver then reports them moved by the current transform).
-* ``STATE``: boundary values set through ``interface`` and the iterate counter.
+* ``STATE``: boundary values set through ``interface``, the iterate and start counters.
 
 For a fake running inside another process (a served backend), two environment variables:
 
@@ -67,7 +68,7 @@ def _plain(v):
 CALLS = _Calls()
 FAULTS = {}
 OVERRIDE = {}
-STATE = {"PR": {}, "TR": {}, "n_iterate": 0}
+STATE = {"PR": {}, "TR": {}, "n_iterate": 0, "n_start": 0}
 
 
 def _env_faults():
@@ -80,7 +81,7 @@ def reset():
     CALLS.clear()
     FAULTS.clear()
     OVERRIDE.clear()
-    STATE.update(PR={}, TR={}, n_iterate=0)
+    STATE.update(PR={}, TR={}, n_iterate=0, n_start=0)
     _env_faults()
 
 

@@ -82,6 +82,10 @@ class Flow:
 
     def initialize_solution(self):
         CALLS.append(("initialize_solution", None))
+        STATE["n_start"] += 1
+        if FAULTS.get("initialize_solution") == STATE["n_start"] and \
+                FAULTS.get("rank", self.rank) == self.rank:
+            raise RuntimeError(f"fake FUN3D: cannot read the grid at start {STATE['n_start']}")
         if self.options.get("restart_read", "off") == "on":
             with open(os.path.join(self.cwd, self.nml["project_rootname"] + ".flow")) as fh:
                 s = json.load(fh)
