@@ -12,7 +12,9 @@ The socket server (``oracles/wire/server.py``) makes one backend object per sess
   backend; the solver starts at the first step, or from the restart files at ``restore``;
 * ``checkpoint(path)`` copies the solver's restart files and the last answer into the server's
   checkpoint directory, ``restore(path)`` copies them back and restarts the solver from them:
-  a server process that died is restarted and resumed from there.
+  a server process that died is restarted and resumed from there;
+* under ``mpiexec -n N`` every rank holds one, with its communicator (``comm``): rank 0's
+  server broadcasts each call and the others make it too (``oracles/fun3d/mpi.py``).
 
 numpy + standard library only (it runs in the solver's Python).
 """
