@@ -59,6 +59,11 @@ def run(args) -> int:
         if not sep or not key:
             print(f"error: --set takes KEY=VALUE, got {item!r}", file=sys.stderr)
             return 2
+        if key in ("project", "comm"):  # make_backend's own arguments, not backend options
+            print(f"error: --set {key}=...: not a backend option ("
+                  + ("give --project DIR" if key == "project" else
+                     "the MPI communicator comes from mpiexec") + ")", file=sys.stderr)
+            return 2
         options[key] = _value(val)
     token = None
     if args.token_file is not None:

@@ -411,3 +411,16 @@ def test_setup_errors_under_mpiexec(tmp_path):
                        capture_output=True, text=True, timeout=60, env=_env())
     assert r.returncode == 2 and "listening" not in r.stdout
     assert "this is one of 2 MPI ranks, but mpi4py cannot be imported" in r.stderr, r.stderr
+
+
+def test_set_refuses_the_factory_arguments(tmp_path):
+    """``--set comm=...`` / ``--set project=...`` would collide with make_backend's own
+    arguments: a one-line refusal, not a traceback."""
+    for oracle, key, text in (("fun3d", "comm", "the MPI communicator comes from mpiexec"),
+                              ("anf", "project", "give --project DIR")):
+        extra = ["--project", str(tmp_path)] if oracle == "fun3d" else []
+        r = subprocess.run([sys.executable, "-m", "oracles.wire.server", "--oracle", oracle,
+                            *extra, "--set", f"{key}=1"], capture_output=True, text=True,
+                           timeout=60, env=_env())
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.strip() == f"error: --set {key}=...: not a backend option ({text})"
