@@ -36,7 +36,7 @@ __all__ = ["world", "launched_size", "Ranks", "Collective", "Heartbeat", "follow
 
 HEARTBEAT_S = 1.0  #: rank 0's ping period while idle [s]
 SILENCE_S = 120.0  #: default: a follower aborts the job after this long without word [s]
-_POLL_S = 0.01
+_POLL_S = 0.002  #: a waiting follower's longest sleep between polls [s]
 
 #: environment variables by which MPI launchers give the job's size (MPICH/Intel MPI/srun
 #: --mpi=pmi2, Open MPI, MVAPICH)
@@ -85,12 +85,18 @@ def world():
 
 
 def _wait(req, timeout) -> bool:
-    """Complete the request ``req``; False if ``timeout`` seconds (None: no limit) pass first."""
-    deadline = None if timeout is None else time.monotonic() + timeout
+    """Complete the request ``req``; False if ``timeout`` seconds (None: no limit) pass first.
+    Polls with a backoff from 10 µs to :data:`_POLL_S`: a message that comes at once costs no
+    sleep, an idle follower wakes a few hundred times a second."""
+    if timeout is None:
+        req.Wait()
+        return True
+    deadline, pause = time.monotonic() + timeout, 1e-5
     while not req.Test():
-        if deadline is not None and time.monotonic() > deadline:
+        if time.monotonic() > deadline:
             return False
-        time.sleep(_POLL_S)
+        time.sleep(pause)
+        pause = min(2.0 * pause, _POLL_S)
     return True
 
 

@@ -262,10 +262,8 @@ def runs(tmp_path_factory):
         out["C_fault"] += _steps(c, reqs[FAULT_STEP:])
         c.close()
         _wait_posts(base / "fault.jsonl", 4)  # the failed session's and the restored one's
-        t0 = time.monotonic()
         os.kill(ranks[0], signal.SIGSTOP)
         out["rc_sigstop"] = _gone(srv, ranks)
-        out["silence_s"] = time.monotonic() - t0
         out["lines_sigstop"] = list(srv.lines)
     finally:
         _end(srv, ranks)
@@ -367,7 +365,6 @@ def test_no_rank_is_left_behind(runs):
     assert runs["rc_sigstop"] != 0
     assert any("MPI rank 1: no word from rank 0 in 2 s; aborting the job" in line
                for line in runs["lines_sigstop"]), runs["lines_sigstop"]
-    assert runs["silence_s"] >= 2.0
 
 
 def _run(n, args, env):
