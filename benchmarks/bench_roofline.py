@@ -25,6 +25,11 @@ to round-off.
 
     python benchmarks/bench_roofline.py [--batch 4096] [--steps 1000] [--repeats 3]
         [--host-devices 2] [--roofline-dir DIR] [--memory 100000]
+        [--variants batch-major,batch-major:4,batch-major:1:1024]
+
+``--variants`` adds rows for the batch-major carry of ``batch_major.py`` (an experiment
+kept beside this script), scan unrolling and chunk sizes, each compared with the same run's baseline and
+checked against the default path's final states (the "vs" lines at the end).
 """
 
 from __future__ import annotations
@@ -160,8 +165,9 @@ def time_plain_jax(mod, n, steps, repeats, device):
     return rate, cpu_rate, first, float(jnp.sum(out[:, 0] + out[:, 8])), np.asarray(out)
 
 
-def time_project(case, x0, steps, repeats, devices, chunk_size=None):
-    run = lambda: propagate_batch_end(case, x0, steps, devices, chunk_size)  # noqa: E731
+def time_project(case, x0, steps, repeats, devices, chunk_size=None, layout="vmap", unroll=1):
+    run = lambda: propagate_batch_end(case, x0, steps, devices, chunk_size, layout,  # noqa: E731
+                                      unroll)
     t = time.perf_counter()
     x_end = jax.block_until_ready(run())
     first = time.perf_counter() - t
@@ -169,11 +175,18 @@ def time_project(case, x0, steps, repeats, devices, chunk_size=None):
     return rate, cpu_rate, first, x_end
 
 
-def propagate_batch_end(case, x0, steps, devices, chunk_size=None):
+def propagate_batch_end(case, x0, steps, devices, chunk_size=None, layout=None, unroll=1):
+    """The final states of ``propagate_batch``; with ``layout`` (``"vmap"`` or
+    ``"batch-major"``) and ``unroll``, of the experiment in ``batch_major.py`` (same folder)."""
     x0 = jax.device_put(x0, devices[0]) if len(devices) == 1 else x0
+    kw = dict(dt=case.dt, n_steps=steps, save_every=steps, scheme=case.scheme, stop_alt_m=None)
+    if layout is not None:
+        from batch_major import propagate_batch_layout
+
+        return propagate_batch_layout(case.model, x0, devices=devices, layout=layout,
+                                      unroll=unroll, chunk_size=chunk_size, **kw).x_end
     return sj.propagate_batch(case.model, x0, devices=devices, chunk_size=chunk_size,
-                              dt=case.dt, n_steps=steps, save_every=steps,
-                              scheme=case.scheme, stop_alt_m=None).x_end
+                              **kw).x_end
 
 
 def memory_child(n, steps, chunk):
@@ -208,6 +221,11 @@ def main(argv=None):
     ap.add_argument("--memory-steps", type=int, default=100,
                     help="steps for --memory (the peak does not grow with them)")
     ap.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--variants", default="",
+                    help="extra project rows, comma-separated LAYOUT[:unroll[:chunk]] "
+                         "(LAYOUT vmap or batch-major; chunk: propagate_batch's chunk_size), "
+                         "each run on 1 device and on the host devices, e.g. "
+                         "'batch-major,batch-major:1:1024,batch-major:4'")
     args = ap.parse_args(argv)
     if args.memory_child:
         return memory_child(args.memory, args.steps, args.chunk)
@@ -251,6 +269,16 @@ def main(argv=None):
         proj[label] = (rate, x_end, cpu_rate)
         rows.append((f"sixdof_jax roofline.toml, {label}", ", ".join(map(str, devs)), rate,
                      cpu_rate, first))
+    for v in filter(None, args.variants.split(",")):
+        parts = v.split(":")
+        layout, unroll, chunk = parts + ["1", "0"][len(parts) - 1:]
+        for label, devs in configs:
+            rate, cpu_rate, first, x_end = time_project(
+                case, x0, S, R, devs, int(chunk) or None, layout, int(unroll))
+            name = f"{layout} u{unroll}" + (f" chunk {chunk}" if int(chunk) else "")
+            proj[f"{name}, {label}"] = (rate, x_end, cpu_rate)
+            rows.append((f"  {name}, {label}", ", ".join(map(str, devs)), rate, cpu_rate,
+                         first))
 
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"# roofline physics, batch {N} x {S} steps; jax {jax.__version__}, "
@@ -292,7 +320,7 @@ def main(argv=None):
         print(f"# max |sixdof_jax - plain JAX| over the batch, scaled (r/300 m, v/680 m/s, q, "
               f"omega): {np.max(np.abs(got - out) / scale):.1e}")
     for label, (_, x, _) in proj.items():
-        if label != "1 device":
+        if label != "1 device":  # every other project row against the default, 1 device
             d = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
                     for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(x1)))
             print(f"# {label} vs 1 device: max abs difference {d:.1e}")
