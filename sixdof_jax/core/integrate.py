@@ -503,8 +503,9 @@ def propagate(
         scheme: ``"frozen"`` (paper: aero once per step) or ``"standard"`` RK4 (static).
         t_final: stop at this time [s]; the last step is shortened to land on it. ``None``:
             run ``n_steps``.
-        stop_alt_m: stop at ground impact when the geodetic altitude falls below this [m];
-            ``None`` disables the check.
+        stop_alt_m: stop at ground impact when the geodetic altitude falls below this [m]
+            (default 0: sea level; a run that starts there going down ends at its first
+            step, so pass a case's own ``stop_alt_m``); ``None`` disables the check.
         progress: show a tqdm progress bar (unbatched runs only).
         freeze: what a frozen step holds (static): ``"coefficients"`` or ``"loads"`` (see
             :func:`rk4_step`).
