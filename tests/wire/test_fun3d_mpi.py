@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from oracles.coordinator import ServerProcess
-from oracles.wire.client import WireClient, WireError
+from oracles.wire.client import ServerGone, WireClient, WireError
 from tests.oracles.test_fun3d import FAKE, MOVING, Q_REF, _moving_requests, _nml
 
 ROOT = str(Path(__file__).resolve().parents[2])
@@ -262,9 +262,23 @@ def runs(tmp_path_factory):
         out["C_fault"] += _steps(c, reqs[FAULT_STEP:])
         c.close()
         _wait_posts(base / "fault.jsonl", 4)  # the failed session's and the restored one's
+        # freeze rank 0 between calls, where --mpi-silence applies: a rank's post() is logged
+        # before the close's outcome exchange, so wait for a new session's init (answered only
+        # once the close is through on rank 0) and stop rank 0 while that session sits idle
+        for _ in range(80):  # "busy" until the previous session's close is through
+            idle = WireClient(srv.address, timeout=TIMEOUT)
+            try:
+                idle.init({})
+                break
+            except (WireError, ServerGone):
+                idle.sock.close()
+                time.sleep(0.25)
+        else:
+            raise AssertionError("the server stayed busy after the session's close")
         os.kill(ranks[0], signal.SIGSTOP)
         out["rc_sigstop"] = _gone(srv, ranks)
         out["lines_sigstop"] = list(srv.lines)
+        idle.sock.close()
     finally:
         _end(srv, ranks)
     return out
