@@ -74,7 +74,9 @@ def test_replace_is_differentiable_through_a_leaf():
         tr = sj.propagate(model, case.x0, dt=0.1, n_steps=20, scheme="standard")
         return sj.geodetic(model.planet, tr.x_end.r_I, tr.t_end).alt
 
-    g = jax.grad(f)(jnp.asarray(0.1))
+    # forward mode: one input, and a third of reverse mode's compile (reverse mode through
+    # propagate is tested in tests/core/test_integrate.py and tests/aero/test_oracles.py)
+    g = jax.jacfwd(f)(jnp.asarray(0.1))
     # the altitude carries ~1e-9 m of geodesy round-off; a step of 1e-2 in C_D moves it by
     # ~4e-4 m, so the central difference is good to ~1e-6 (its h^2 term is smaller still)
     h = 1e-2
