@@ -103,6 +103,12 @@ def _append(path: Path, lines: list[str]) -> None:
         os.fsync(fh.fileno())
 
 
+def _log_diff(x, row) -> float:
+    """Largest absolute difference between a replayed state and its logged row."""
+    return max(float(np.max(np.abs(np.asarray(getattr(x, f)) - np.asarray(row[f]))))
+               for f in _LEAVES)
+
+
 def _read_jsonl(path: Path, *, repair=False) -> list[dict]:
     """The complete lines of a JSON-lines file; a torn last line (a crash mid-write) is dropped
     (and cut from the file with ``repair``)."""
@@ -326,8 +332,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
             step = k + i
             if step <= n_logged:  # replayed: compare with the log instead of writing it again
                 ref = logged[step]
-                d = max(float(np.max(np.abs(np.asarray(getattr(xi, f)) - np.asarray(ref[f]))))
-                        for f in _LEAVES)
+                d = _log_diff(xi, ref)
                 replay_diff = d if replay_diff is None else max(replay_diff, d)
                 n_replayed += 1
                 if ref["aero_status"] != STATUS_FAILED:
@@ -420,8 +425,7 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
             xi, step = jax.tree.map(lambda a: a[i], tr.x), k + i
             if step <= n_logged:  # replayed: compare with the log instead of writing it again
                 ref = logged[step]
-                d = max(float(np.max(np.abs(np.asarray(getattr(xi, f)) - np.asarray(ref[f]))))
-                        for f in _LEAVES)
+                d = _log_diff(xi, ref)
                 replay_diff = d if replay_diff is None else max(replay_diff, d)
                 n_replayed += 1
                 if ref["aero_status"] != STATUS_FAILED:
