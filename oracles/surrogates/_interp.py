@@ -71,6 +71,29 @@ def pchip_slopes(x, y, xp):
     return xp.concatenate([d_first[None], interior, d_last[None]], axis=0)
 
 
+#: tables up to this length are searched by unrolled comparisons, longer ones by one reduction
+_UNROLL_MAX = 32
+
+
+def count_at_or_below(breaks, xq, xp):
+    """How many entries of the 1-D ``breaks`` are ``<= xq`` (scalar ``xq``): for a sorted
+    table, ``searchsorted(breaks, xq, side="right")``, i.e. the interval index of a lookup.
+
+    Why not ``searchsorted``: in ``jax.numpy`` it is a binary-search ``while`` loop, and inside
+    the propagator's step loop that is a nested loop at every RK4 stage (several kernels per
+    iteration on XLA:CPU). A sum of comparisons is elementwise and fuses with its neighbours;
+    it is unrolled for short tables (a reduction over a short minor axis is a loop of its own
+    under ``vmap``). A NaN ``xq`` counts 0 (the first interval).
+    """
+    n = breaks.shape[0]
+    if n > _UNROLL_MAX:
+        return xp.sum(xq >= breaks)
+    c = xp.zeros(xp.shape(xq), dtype=xp.int32)
+    for k in range(n):
+        c = c + (xq >= breaks[k]).astype(xp.int32)
+    return c
+
+
 def hermite(xq, x, y, d, xp):
     """Evaluate the cubic Hermite interpolant with node values ``y`` and slopes ``d`` at scalar ``xq``.
 
@@ -83,8 +106,8 @@ def hermite(xq, x, y, d, xp):
     y = xp.asarray(y)
     d = xp.asarray(d)
     n = x.shape[0]
-    # interval index 0..n-2 without searchsorted: the count of interior nodes at or left of xq
-    i = xp.sum(xq >= x[1 : n - 1])
+    # interval index 0..n-2: the count of interior nodes at or left of xq
+    i = count_at_or_below(x[1 : n - 1], xq, xp)
     x0, x1 = x[i], x[i + 1]
     h = x1 - x0
     t = (xq - x0) / h

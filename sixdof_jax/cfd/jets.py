@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from oracles import jets as _nozzle
+from oracles.surrogates._interp import count_at_or_below
 from sixdof_jax._pytree import pytree_dataclass, static
 
 __all__ = ["Jets", "Schedule", "plenum_ramp", "ratios", "jet_loads", "commands"]
@@ -107,7 +108,7 @@ class Schedule:
     levels: jax.Array
 
     def level(self, t):
-        i = jnp.searchsorted(self.t_s, t, side="right") - 1
+        i = count_at_or_below(self.t_s, t, jnp) - 1  # the last t_s[i] <= t; -1 before
         lv = self.levels[jnp.clip(i, 0, self.levels.shape[0] - 1)]
         return jnp.where(i >= 0, lv, jnp.zeros_like(lv))
 

@@ -44,6 +44,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from oracles.surrogates._interp import count_at_or_below
 from sixdof_jax._checks import concrete_or_none, f64
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass, static
@@ -194,8 +195,9 @@ def _us76_p_T(h_m, R):
     # it is tabulated once for the standard R and scaled here: one exp instead of the
     # seven-layer chain per call, and still exact and differentiable in the leaf R.
     # Layer index: base <= H < next base; below 0 stays in layer 0, above the top in the last.
+    # (count_at_or_below: no search loop at every RK4 stage)
     H_bases = jnp.asarray(_H_BASE_M)
-    i = jnp.clip(jnp.searchsorted(H_bases, H, side="right") - 1, 0, len(_H_BASE_M) - 1)
+    i = count_at_or_below(H_bases[1:], H, jnp)
     H_b, T_b, L = H_bases[i], jnp.asarray(_T_BASE_K)[i], jnp.asarray(_LAPSE_K_M)[i]
     p_b = P0_US76_PA * jnp.exp(jnp.asarray(_LN_P_BASE_RATIO)[i] * (R_US76_J_KGK / R))
     T = T_b + L * (H - H_b)  # eq. (23)

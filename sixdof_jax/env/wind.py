@@ -18,6 +18,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from oracles.surrogates._interp import count_at_or_below
 from sixdof_jax._checks import concrete_or_none, f64, vec3
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
@@ -88,7 +89,7 @@ class ProfileWind:
         h_m = f64(h_m)
         h_tab, v_tab = f64(self.h_m), f64(self.v_NED_m_s)
         h_c = jnp.where(h_m < h_tab[0], h_tab[0], jnp.where(h_m > h_tab[-1], h_tab[-1], h_m))
-        k = jnp.clip(jnp.searchsorted(h_tab, h_c, side="right") - 1, 0, h_tab.shape[0] - 2)
+        k = count_at_or_below(h_tab[1:-1], h_c, jnp)  # 0..n-2, no search loop
         w = (h_c - h_tab[k]) / (h_tab[k + 1] - h_tab[k])
         return v_tab[k] + w * (v_tab[k + 1] - v_tab[k])
 

@@ -485,3 +485,20 @@ def test_siad_axial_force_smooth_and_closed_form():
         cpmax = (p02 - 1) * 2 / (g * m2)
         C, _ = coeffs_np(siad, flight_condition(mach))
         np.testing.assert_allclose(C[0], p.K_fore * cpmax + p.f_base * 2 / (g * m2), rtol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 8, 33, 80])
+def test_count_at_or_below_is_searchsorted_right(n):
+    """The loop-free interval search used by the tables (US76 layers, wind profiles, jet
+    schedules, PCHIP) against numpy's searchsorted, on and between the breaks, below and
+    above, for an unrolled (n <= 32) and a reduced table, in numpy and under jit/vmap."""
+    from oracles.surrogates._interp import count_at_or_below
+
+    rng = np.random.default_rng(n)
+    breaks = np.sort(rng.uniform(-5.0, 5.0, n))
+    xq = np.concatenate([breaks, rng.uniform(-7.0, 7.0, 50), [-np.inf, np.inf]])
+    want = np.searchsorted(breaks, xq, side="right")
+    got_np = np.array([count_at_or_below(breaks, x, np) for x in xq])
+    got_jax = jax.jit(jax.vmap(lambda x: count_at_or_below(jnp.asarray(breaks), x, jnp)))(xq)
+    np.testing.assert_array_equal(got_np, want)
+    np.testing.assert_array_equal(np.asarray(got_jax), want)
