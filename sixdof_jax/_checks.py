@@ -27,5 +27,5 @@ def concrete_or_none(x):
     """``x`` as a float numpy array, or None under tracing (values cannot be checked there)."""
     try:
         return np.asarray(x, dtype=float)
-    except jax.errors.JAXTypeError:
+    except (jax.errors.JAXTypeError, TypeError):  # a tracer, or not a number at all
         return None

@@ -60,6 +60,15 @@ def _solve3(A, b):
     return matvec(jnp.stack([c0, c1, c2], axis=1), b) / jnp.dot(A[0], c0)
 
 
+def _gravity_B(planet, x: State, g_I):
+    """``R_BI g_I``; for uniform gravity ``[0, 0, g0]`` that is g0 times the third row of
+    ``R_IB`` (a static choice: the products with the zero components are not formed)."""
+    R = R_IB_rows(x)
+    if planet.gravity == "uniform":
+        return planet.g0_m_s2 * jnp.stack([R[2][0], R[2][1], R[2][2]])
+    return matTvec(R, g_I)
+
+
 def state_derivative(model, x: State, t, C, ad: AirData | None = None,
                      extra_B=None) -> tuple[State, Loads]:
     """``Ẋ = f(X, t)`` (paper eq. 6) for given aero coefficients ``C`` (6,).
@@ -83,7 +92,7 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None,
     # (1), gravity as a body force m g (R_BI g_I = R_IB^T g_I); ṁ and İ vanish after
     # burnout (Vehicle.mass_rate / inertia_rate)
     F_B = F_aero_B if veh.constant_mass else F_aero_B - veh.mass_rate(t) * x.v_B
-    v_dot = F_B / m + matTvec(R_IB_rows(x), g_I) - jnp.cross(w, x.v_B)
+    v_dot = F_B / m + _gravity_B(model.planet, x, g_I) - jnp.cross(w, x.v_B)
     # (2): R_IB v_B, which air_data has already formed
     r_dot = ad.v_I
     # (3); a solve rather than an explicit inverse

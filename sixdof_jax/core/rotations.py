@@ -121,12 +121,17 @@ def quat_to_dcm(q):
 
 
 def quat_to_dcm_rows(q):
-    """:func:`quat_to_dcm` as a tuple of three rows of three scalars (for :func:`matvec`)."""
-    w, x, y, z = quat_normalize(q)
+    """:func:`quat_to_dcm` as a tuple of three rows of three scalars (for :func:`matvec`).
+
+    The rotation of the unit quaternion ``q/|q|``, written with ``s = 2/|q|²`` (the
+    homogeneous form): the same matrix as normalizing first, without the square root and
+    four divisions, at every RK4 stage (a stage's quaternion is not unit)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    s = 2.0 / (w * w + x * x + y * y + z * z)
     return (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+        (1 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)),
+        (s * (x * y + w * z), 1 - s * (x * x + z * z), s * (y * z - w * x)),
+        (s * (x * z - w * y), s * (y * z + w * x), 1 - s * (x * x + y * y)),
     )
 
 

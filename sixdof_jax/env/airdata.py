@@ -78,25 +78,28 @@ def air_data(model, x: State, t, rates: str = "air") -> AirData:
     g = ecef_to_geodetic_sc(planet, x.r_I if flat else matvec(R_EI_, x.r_I))  # no inverse trig
     air = air_state(model.atmosphere, g.h)
     w_NED = wind_NED(model.wind, g.h)
-    v_air_I = v_I - jnp.cross(omega_IE_I(planet), x.r_I)
+    # v_air,B = R_BI (v_I - ω_e × r_I - w_I) = v_B - R_BI (ω_e × r_I + w_I): R_BI v_I is v_B
+    # itself, so only the air's own velocity is rotated, and on a flat planet in still air
+    # (no rotation, no wind: static choices) nothing is
+    air_I = None if flat else jnp.cross(omega_IE_I(planet), x.r_I)
     if not isinstance(model.wind, NoWind):  # static: still air adds nothing
         if flat:
             w_I = w_NED
         else:
             R_VE_ = R_VE_sc(planet, g.sin_lat, g.cos_lat, g.sin_lon, g.cos_lon)
             w_I = matTvec(R_EI_, matTvec(R_VE_, w_NED))
-        v_air_I = v_air_I - w_I
-    v_air_B = matTvec(R_IB_, v_air_I)
+        air_I = w_I if air_I is None else air_I + w_I
+    v_air_B = x.v_B if air_I is None else x.v_B - matTvec(R_IB_, air_I)
     u, v, w = v_air_B[0], v_air_B[1], v_air_B[2]
     V = safe_norm(v_air_B)
     alpha = safe_atan2(w, u)
     beta = jnp.arcsin(jnp.clip(_safe_div(v, V), -1.0, 1.0))
     alpha_t = safe_atan2(safe_norm(v_air_B[1:]), u)
     omega = x.omega_B
-    if rates == "air":
-        omega = omega - matTvec(R_IB_, omega_IE_I(planet))
-    elif rates != "inertial":
+    if rates not in RATE_FRAMES:
         raise ValueError(f"rates={rates!r} is not one of {RATE_FRAMES}")
+    if rates == "air" and not flat:  # a flat planet does not rotate: the rates coincide
+        omega = omega - matTvec(R_IB_, omega_IE_I(planet))
     rate_hat = omega * _safe_div(0.5, V) * veh.L_axes_m
     fc = FlightCondition(
         mach=V / air.a,

@@ -19,7 +19,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from sixdof_jax._checks import concrete_or_none, is_concrete
 from sixdof_jax._pytree import pytree_dataclass, static
 from sixdof_jax.core.rotations import safe_norm
 
@@ -75,6 +77,17 @@ class Planet:
             raise ValueError("a flat planet needs gravity='uniform'")
         if self.shape == "ellipsoid" and self.gravity == "uniform":
             raise ValueError("a round planet needs gravity='point' or 'J2'")
+        if self.shape == "flat":
+            w = self.omega_rad_s
+            # a number or concrete array only: pytree unflattening passes tracers, None
+            # (vmap axes) and placeholder objects through here too
+            w = None if w is None or not is_concrete(w) else concrete_or_none(w)
+            if w is not None and np.any(w != 0.0):
+                # I = E on a flat planet (R_EI is the identity): a rotation rate would enter
+                # the air data but not the frames, so it is refused rather than half-used
+                raise ValueError(f"a flat planet does not rotate: omega_rad_s must be 0, got "
+                                 f"{w}; use Planet.sphere(...) or Planet.wgs84() for a "
+                                 f"rotating planet")
 
     # -- named planets -------------------------------------------------------------------
     @classmethod
@@ -116,6 +129,8 @@ def R_EI(planet: Planet, t):
 
 def omega_IE_I(planet: Planet):
     """Angular velocity of E relative to I, in I (= E) axes: ``[0, 0, ω_e]``. -> (3,)."""
+    if planet.is_flat:  # I = E (R_EI is the identity), whatever the leaf holds
+        return jnp.zeros(3)
     w = jnp.asarray(planet.omega_rad_s, dtype=float)
     return jnp.stack([jnp.zeros_like(w), jnp.zeros_like(w), w])
 
@@ -130,7 +145,8 @@ def gravity_I(planet: Planet, r_I):
     """
     if planet.gravity == "uniform":
         return jnp.array([0.0, 0.0, 1.0]) * planet.g0_m_s2
-    r2 = jnp.dot(r_I, r_I)
+    # written out: under vmap a dot over a 3-vector is a reduction loop of its own
+    r2 = r_I[0] * r_I[0] + r_I[1] * r_I[1] + r_I[2] * r_I[2]
     r = jnp.sqrt(r2)
     g = -planet.mu_m3_s2 * r_I / (r2 * r)
     if planet.gravity == "J2":
