@@ -274,3 +274,15 @@ def test_named_planets():
     s = Planet.sphere(J2=1e-3)
     assert s.f == 0.0 and s.gravity == "J2"
     assert Planet.sphere().gravity == "point"
+
+
+def test_a_flat_planet_refuses_a_rotation_rate_and_its_frames_stay_inertial():
+    """I = E on a flat planet (R_EI is the identity), so a rotation rate is refused where it
+    can be seen, and ω_IE is zero whatever a traced leaf holds."""
+    flat = Planet.flat()
+    with pytest.raises(ValueError, match="a flat planet does not rotate: omega_rad_s must be 0"):
+        Planet(a_m=0.0, f=0.0, mu_m3_s2=0.0, J2=0.0, omega_rad_s=7.292115e-5,
+               shape="flat", gravity="uniform")
+    w = jax.jit(lambda p: omega_IE_I(p))(flat)
+    np.testing.assert_array_equal(np.asarray(w), np.zeros(3))
+    np.testing.assert_array_equal(np.asarray(R_EI(flat, 100.0)), np.eye(3))
