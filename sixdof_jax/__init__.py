@@ -14,9 +14,19 @@ Double precision is enabled on import (``jax_enable_x64``): positions in ECI nee
 (float32 resolves about 0.5 m at Earth radius). Importing ``sixdof_jax`` before any JAX
 array is created is enough; if x64 was switched off again afterwards, public entry points
 raise a clear error.
+
+Importing ``sixdof_jax`` before JAX starts its backend also lets it set one XLA:CPU option
+(``xla_cpu_small_while_loop_byte_threshold``, :mod:`sixdof_jax._xla_flags`) that makes single
+trajectories several times faster; ``SIXDOF_JAX_SMALL_LOOP_BYTES=off`` leaves XLA's default.
 """
 
-import jax
+from sixdof_jax import _xla_flags
+
+# before JAX starts its backend: XLA:CPU then runs a trajectory's step loop as one function
+# instead of a hundred-odd kernels per step (sixdof_jax._xla_flags: why, and how to opt out)
+_xla_flags.configure()
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
