@@ -11,6 +11,7 @@ The derivative of a state is a :class:`State` too, so RK4 is ``tree_map`` arithm
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -118,12 +119,18 @@ def initial_state(
         raise ValueError(f"rates={rates!r} is not one of ('inertial', 'relative')")
     if attitude not in ("quaternion", "euler"):
         raise ValueError(f"attitude={attitude!r} is not one of ('quaternion', 'euler')")
-    lat, lon, alt = (jnp.asarray(v, dtype=float) for v in (lat, lon, alt))
-    v_NED = jnp.asarray(v_NED, dtype=float)
-    euler = jnp.asarray(euler, dtype=float)
-    omega_B = jnp.asarray(omega_B, dtype=float)
+    f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
+    return _initial_state(planet, f(lat), f(lon), f(alt), f(v_NED), f(euler), f(omega_B),
+                          f(t0), f(north), f(east), rates=rates, attitude=attitude)
+
+
+# one compiled program: run eagerly (a case being loaded), the frame chain below is some forty
+# small operations, each a compile, or a load from the persistent cache, of its own
+@functools.partial(jax.jit, static_argnames=("rates", "attitude"))
+def _initial_state(planet, lat, lon, alt, v_NED, euler, omega_B, t0, north, east, *, rates,
+                   attitude) -> State:
     if planet.is_flat:
-        r_E = jnp.stack([jnp.asarray(north, float), jnp.asarray(east, float), -alt])
+        r_E = jnp.stack([north, east, -alt])
     else:
         r_E = geodetic_to_ecef(planet, lat, lon, alt)
     R_IE = R_EI(planet, t0).T
