@@ -85,7 +85,8 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None,
     atmosphere are always evaluated at ``(x, t)``.
     """
     veh = model.vehicle
-    ad = air_data(model, x, t, model.rates)
+    if ad is None:  # the caller's, when it has asked the aero at this (x, t) already
+        ad = air_data(model, x, t, model.rates)
     F_aero_B, M_aero_B = loads_B(C, ad.fc.Q, veh.S_m2, veh.L_axes_m)
     if extra_B is not None:
         F_aero_B, M_aero_B = F_aero_B + extra_B[0], M_aero_B + extra_B[1]
