@@ -22,6 +22,7 @@ import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
 from sixdof_jax.core.integrate import Trajectory, check_settings, propagate
+from sixdof_jax.env.planet import check_flat_rotation
 
 __all__ = ["propagate_batch"]
 
@@ -101,6 +102,7 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     if len(sizes) > 1:
         raise ValueError(f"model and x0 batch sizes disagree: {sorted(sizes)}")
     B = sizes.pop()
+    check_flat_rotation(model.planet)
     check_settings(**{k: propagate_kwargs[k] for k in ("dt", "n_steps", "save_every", "scheme")
                       if k in propagate_kwargs})
     static = {k: propagate_kwargs.pop(k) for k in _STATIC if k in propagate_kwargs}

@@ -50,7 +50,7 @@ from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax.aero.tree import stateful_oracles
 from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult, loads_B
 from sixdof_jax.core.eom import aero_coefficients, state_derivative
-from sixdof_jax.env.planet import R_EI, R_VE_sc, ecef_to_geodetic_sc, omega_IE_I
+from sixdof_jax.env.planet import R_EI, R_VE_sc, check_flat_rotation, ecef_to_geodetic_sc, omega_IE_I
 from sixdof_jax.core.rotations import matvec, quat_normalize
 from sixdof_jax.core.events import (
     COMPLETED,
@@ -522,6 +522,7 @@ def propagate(
             not a positive multiple of ``save_every``, or a non-finite initial state.
     """
     check_settings(dt=dt, n_steps=n_steps, save_every=save_every, scheme=scheme, freeze=freeze)
+    check_flat_rotation(model.planet)
     if all(is_concrete(a) for a in jax.tree.leaves(x0)):
         bad = [f for f in ("r_I", "v_B", "att", "omega_B")
                if not np.all(np.isfinite(np.asarray(getattr(x0, f))))]

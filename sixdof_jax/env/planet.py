@@ -30,6 +30,7 @@ __all__ = [
     "G0",
     "R_EI",
     "omega_IE_I",
+    "check_flat_rotation",
     "gravity_I",
     "geodetic_to_ecef",
     "ecef_to_geodetic",
@@ -77,17 +78,6 @@ class Planet:
             raise ValueError("a flat planet needs gravity='uniform'")
         if self.shape == "ellipsoid" and self.gravity == "uniform":
             raise ValueError("a round planet needs gravity='point' or 'J2'")
-        if self.shape == "flat":
-            w = self.omega_rad_s
-            # a number or concrete array only: pytree unflattening passes tracers, None
-            # (vmap axes) and placeholder objects through here too
-            w = None if w is None or not is_concrete(w) else concrete_or_none(w)
-            if w is not None and np.any(w != 0.0):
-                # I = E on a flat planet (R_EI is the identity): a rotation rate would enter
-                # the air data but not the frames, so it is refused rather than half-used
-                raise ValueError(f"a flat planet does not rotate: omega_rad_s must be 0, got "
-                                 f"{w}; use Planet.sphere(...) or Planet.wgs84() for a "
-                                 f"rotating planet")
 
     # -- named planets -------------------------------------------------------------------
     @classmethod
@@ -125,6 +115,23 @@ def R_EI(planet: Planet, t):
     c, s = jnp.cos(wt), jnp.sin(wt)
     o, l = jnp.zeros_like(c), jnp.ones_like(c)
     return jnp.array([[c, s, o], [-s, c, o], [o, o, l]])
+
+
+def check_flat_rotation(planet: Planet) -> None:
+    """Raise if a flat planet holds a nonzero rotation rate (concrete values only).
+
+    I = E on a flat planet (``R_EI`` is the identity, ``omega_IE_I`` zero), so the leaf is not
+    used there; a nonzero value is a mistake, refused at the entry points rather than
+    ignored. Not in ``Planet.__post_init__``: JAX rebuilds pytrees with tangents, basis
+    vectors and axis specs as leaves (``jax.jacfwd`` over a model), and those must pass.
+    """
+    if not planet.is_flat:
+        return
+    w = planet.omega_rad_s
+    w = None if w is None or not is_concrete(w) else concrete_or_none(w)
+    if w is not None and np.any(w != 0.0):
+        raise ValueError(f"a flat planet does not rotate: omega_rad_s must be 0, got {w}; "
+                         f"use Planet.sphere(...) or Planet.wgs84() for a rotating planet")
 
 
 def omega_IE_I(planet: Planet):

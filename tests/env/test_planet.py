@@ -277,12 +277,20 @@ def test_named_planets():
 
 
 def test_a_flat_planet_refuses_a_rotation_rate_and_its_frames_stay_inertial():
-    """I = E on a flat planet (R_EI is the identity), so a rotation rate is refused where it
-    can be seen, and ω_IE is zero whatever a traced leaf holds."""
+    """I = E on a flat planet (R_EI is the identity), so a rotation rate is refused at the
+    entry points (propagate, propagate_batch), ω_IE is zero whatever the leaf holds, and JAX
+    may still rebuild a flat planet with nonzero tangents or basis vectors (jacfwd)."""
+    import sixdof_jax as sj
+
+    case = sj.load_case("roofline")
+    spun = sj.replace(case.model, "planet.omega_rad_s", 7.292115e-5)
+    msg = "a flat planet does not rotate: omega_rad_s must be 0"
+    with pytest.raises(ValueError, match=msg):
+        sj.propagate(spun, case.x0, dt=case.dt, n_steps=2)
+    x2 = jax.tree.map(lambda v: jnp.stack([v, v]), case.x0)
+    with pytest.raises(ValueError, match=msg):
+        sj.propagate_batch(spun, x2, dt=case.dt, n_steps=2)
     flat = Planet.flat()
-    with pytest.raises(ValueError, match="a flat planet does not rotate: omega_rad_s must be 0"):
-        Planet(a_m=0.0, f=0.0, mu_m3_s2=0.0, J2=0.0, omega_rad_s=7.292115e-5,
-               shape="flat", gravity="uniform")
-    w = jax.jit(lambda p: omega_IE_I(p))(flat)
-    np.testing.assert_array_equal(np.asarray(w), np.zeros(3))
+    basis = jax.tree.map(lambda v: jnp.ones_like(v), flat)  # as jacfwd builds its tangents
+    np.testing.assert_array_equal(np.asarray(jax.jit(omega_IE_I)(basis)), np.zeros(3))
     np.testing.assert_array_equal(np.asarray(R_EI(flat, 100.0)), np.eye(3))
