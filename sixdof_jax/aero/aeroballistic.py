@@ -60,6 +60,25 @@ def _interp_short(x, xp, fp):
     return jnp.where(x > xp[-1], fp[-1], f)
 
 
+def _direction(fc, ctx):
+    """``(v/V, w/V)`` = ``(sin β, sin α cos β)``: from the air-relative velocity components
+    when the caller passes them (``ctx.v_air_B``), else from the angles.
+
+    The same numbers to round-off. Why both: the components need one division, the angles
+    five transcendental functions per evaluation (α and β in the air data, then sin α,
+    sin β, cos β here), which cost the roofline batch 1.6x its CPU time (docs/speed.md,
+    fifth round); XLA drops the unused angles from the compiled step. Both are zero, with
+    zero derivatives, at zero airspeed.
+    """
+    v_air_B = None if ctx is None else getattr(ctx, "v_air_B", None)
+    if v_air_B is None:
+        cb = jnp.cos(fc.beta)
+        return jnp.sin(fc.beta), jnp.sin(fc.alpha) * cb
+    moving = fc.V > 0.0
+    inv_V = jnp.where(moving, 1.0 / jnp.where(moving, fc.V, 1.0), 0.0)
+    return v_air_B[1] * inv_V, v_air_B[2] * inv_V
+
+
 @pytree_dataclass
 class Aeroballistic:
     """Linear aeroballistic coefficients (module docstring); every field is a leaf.
@@ -94,8 +113,7 @@ class Aeroballistic:
         return _interp_short(M, mt, ct), out
 
     def __call__(self, fc, ctx) -> AeroResult:
-        cb = jnp.cos(fc.beta)
-        vV, wV = jnp.sin(fc.beta), jnp.sin(fc.alpha) * cb
+        vV, wV = _direction(fc, ctx)
         d2 = vV * vV + wV * wV
         C_X0, out = self._C_X0(fc.mach)
         C_m = self.C_ma + self.C_ma3 * d2

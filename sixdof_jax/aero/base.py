@@ -29,6 +29,10 @@ class AeroContext(NamedTuple):
     step: jax.Array  #: integer step index n (the step from t_n to t_{n+1})
     dt: jax.Array  #: step size Δt [s]
     pose: Any = None  #: the CFD pose (``sixdof_jax.cfd.frames.CFDPose``) when the oracle wants it
+    #: (3,) the air-relative velocity in B, (u, v, w) [m/s], that the flight condition was
+    #: formed from, for models written in its components (``Aeroballistic``: v/V and w/V
+    #: without the trigonometry of α and β); None where only the flight condition is known
+    v_air_B: Any = None
 
 
 class AeroResult(NamedTuple):

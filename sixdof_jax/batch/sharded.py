@@ -102,6 +102,12 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     if len(sizes) > 1:
         raise ValueError(f"model and x0 batch sizes disagree: {sorted(sizes)}")
     B = sizes.pop()
+    if all(a is None for a in x_axes):
+        # one initial state for every member: give each its copy (B x 13 numbers), so that
+        # the step loop's carry starts batched and vmap batches the step once
+        # (integrate._batched_like)
+        x0 = jax.tree.map(lambda v: jnp.broadcast_to(v, (B, *jnp.shape(v))), x0)
+        x_axes = [0] * len(x_axes)
     check_flat_rotation(model.planet)
     check_settings(**{k: propagate_kwargs[k] for k in ("dt", "n_steps", "save_every", "scheme")
                       if k in propagate_kwargs})

@@ -255,7 +255,7 @@ def _run(model, dt, coupling, carry0, forced_next, *, n_hist):
                                sub_omega_rel_F_nd=poses.omega_rel_F_nd,
                                jet_p0=p_sub, jet_PR=PR, jet_TR=TR)
         ad = air(x, t)
-        res = model.aero(ad.fc, AeroContext(t=t, step=n, dt=dt, pose=ctx_pose))
+        res = model.aero(ad.fc, AeroContext(t=t, step=n, dt=dt, pose=ctx_pose, v_air_B=ad.v_air_B))
         # -- the jets' own load, held over the step
         if jets is None:
             extra = (zero3, zero3)

@@ -312,6 +312,20 @@ def _all_finite_flat(y):
     return jnp.all(jnp.isfinite(y))
 
 
+def _batched_like(ref, tree):
+    """``tree``, unchanged in value, made to depend on the scalar ``ref``: under ``vmap`` its
+    leaves are then batched wherever ``ref`` is (outside ``vmap``, and once compiled, it is
+    the identity: XLA folds ``select(p, a, a)`` to ``a``).
+
+    Why: ``vmap`` of a ``lax.scan`` whose carry starts partly unbatched batches the loop body
+    once, finds that the carry becomes batched, and batches it again; nested scans multiply
+    that. Starting the step loop's carry batched like the state batches the RK4 step (and
+    the ``lax.cond`` around it) once instead of four times: docs/speed.md, fifth round.
+    """
+    keep = ref == ref  # True, also for a NaN ref: the value never depends on it
+    return jax.tree.map(lambda v: jnp.where(keep, v, v), tree)
+
+
 def _scan_keep_first(step, carry, n, y0):
     """Run ``carry, y = step(carry)`` ``n`` times in one ``lax.scan``; return the last carry
     and the first ``y`` (``y0``: any value of y's structure, shapes and dtypes).
@@ -396,7 +410,7 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         # one compiled step body; the first step of a block gives the coefficients at the
         # saved state
         x, t, done = carry[0], carry[1], carry[3]
-        res_zero = AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32))
+        res_zero = _batched_like(t, AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32)))
         carry, res0 = _scan_keep_first(one_step, carry, save_every, res_zero)
         if progress:
             jax.debug.callback(_progress_update, k, ordered=True)
@@ -406,8 +420,8 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
     a_init = _altitude(model, x0, t0) if ground_stop else jnp.asarray(0.0)
     # the state travels through the scan as one flat vector (_flat: why)
     y0 = _flat(x0)
-    carry0 = (y0, t0, jnp.int32(0), jnp.asarray(False), jnp.int32(COMPLETED), t0, jnp.int32(0),
-              a_init, y0)
+    carry0 = (y0, *_batched_like(y0[0], (t0, jnp.int32(0), jnp.asarray(False),
+                                         jnp.int32(COMPLETED), t0, jnp.int32(0), a_init)), y0)
     carry, (xs, ts, Cs, sts, valid) = jax.lax.scan(block, carry0, jnp.arange(n_save))
     y_end, t_end, n_acc, done, status, t_event, n_oor, _, y_hit = carry
     x_end, x_hit = _unflat(y_end), _unflat(y_hit)

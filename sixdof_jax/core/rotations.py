@@ -55,12 +55,29 @@ def matvec(A, x):
     is elementwise, so a whole RK4 stage fuses into a few loops (docs/speed.md). ``A`` may
     also be nested rows of scalars (:func:`quat_to_dcm_rows`), which XLA never materializes.
     """
-    return jnp.stack([A[i][0] * x[0] + A[i][1] * x[1] + A[i][2] * x[2] for i in range(3)])
+    a, (x0, x1, x2) = _entries(A), _components(x)
+    return jnp.stack([a[i][0] * x0 + a[i][1] * x1 + a[i][2] * x2 for i in range(3)])
 
 
 def matTvec(A, x):
     """``A.T @ x`` for a (3, 3) matrix, written out (see :func:`matvec`). -> (3,)."""
-    return jnp.stack([A[0][i] * x[0] + A[1][i] * x[1] + A[2][i] * x[2] for i in range(3)])
+    a, (x0, x1, x2) = _entries(A), _components(x)
+    return jnp.stack([a[0][i] * x0 + a[1][i] * x1 + a[2][i] * x2 for i in range(3)])
+
+
+def _components(x):
+    """The three components of a 3-vector, each indexed once (an index is two traced
+    operations; indexing inside the sums would trace them nine times per product, and the
+    trace size is what JAX's tracing and XLA's compile times grow with: docs/speed.md)."""
+    return x[0], x[1], x[2]
+
+
+def _entries(A):
+    """The nine entries of a (3, 3) matrix as rows of scalars, each indexed once; rows of
+    scalars (:func:`quat_to_dcm_rows`) are returned as they are."""
+    if isinstance(A, (tuple, list)):
+        return A
+    return tuple(tuple(A[i, j] for j in range(3)) for i in range(3))
 
 
 def skew(v):
@@ -76,9 +93,11 @@ def safe_norm(v, axis=-1):
     if axis in (-1, jnp.ndim(v) - 1) and 0 < n <= 4:
         # written out for the 2-, 3- and 4-vectors of the hot path: under vmap a reduction
         # over a short minor axis is a loop of its own that nothing fuses into (docs/speed.md)
-        sq = v[..., 0] * v[..., 0]
+        c = v[..., 0]
+        sq = c * c
         for i in range(1, n):
-            sq = sq + v[..., i] * v[..., i]
+            c = v[..., i]
+            sq = sq + c * c
     else:
         sq = jnp.sum(v * v, axis=axis)
     nonzero = sq > 0.0

@@ -50,6 +50,37 @@ def test_coefficients_match_the_formulas_in_body_velocity_components():
                                    _reference(u, v, w, p, q, r), rtol=1e-12, atol=1e-14)
 
 
+def test_velocity_components_in_the_context_give_the_same_coefficients():
+    # the propagator passes v_air_B = (u, v, w) in the context; the model then forms v/V and
+    # w/V from it instead of sin(beta), sin(alpha) cos(beta): the same formulas, to round-off
+    model = sj.Aeroballistic(**{k: jnp.asarray(v) for k, v in P.items()})
+    call = jax.jit(lambda fc, vB: model(fc, AeroContext(t=0.0, step=0, dt=1e-3, v_air_B=vB)).C)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        u = rng.uniform(-900.0, 900.0)  # either way round: atan2's quadrants are not needed
+        v, w = rng.normal(0.0, 200.0, 2)
+        p, q, r = rng.normal(0.0, 50.0, 3)
+        got = np.asarray(call(_fc(u, v, w, p, q, r), jnp.array([u, v, w])))
+        np.testing.assert_allclose(got, _reference(u, v, w, p, q, r), rtol=1e-12, atol=1e-14)
+
+
+def test_velocity_components_at_zero_airspeed_are_finite_with_finite_gradients():
+    model = sj.Aeroballistic(**{k: jnp.asarray(v) for k, v in P.items()})
+    zero_fc = FlightCondition(*[0.0] * len(FlightCondition._fields))
+
+    def C(vB):
+        return model(zero_fc._replace(V=jnp.sqrt(jnp.sum(vB * vB))),
+                     AeroContext(t=0.0, step=0, dt=1e-3, v_air_B=vB)).C
+
+    vB = jnp.zeros(3)
+    assert np.array_equal(np.asarray(C(vB)), [P["C_X0"], 0, 0, 0, 0, 0])
+    J = np.asarray(jax.jacfwd(C)(vB))
+    assert np.all(np.isfinite(J))
+    # away from zero the derivative is the formula's: d(C_Y)/dv = -C_Na / V at v = w = 0
+    J = np.asarray(jax.jacfwd(C)(jnp.array([500.0, 0.0, 0.0])))
+    assert J[1, 1] == pytest.approx(-P["C_Na"] / 500.0, rel=1e-12)
+
+
 def test_mach_table_interpolates_linearly_and_flags_out_of_range():
     mach, cx = [1.0, 2.0, 3.0], [0.8, 0.5, 0.4]
     model = sj.Aeroballistic(C_X0=jnp.asarray(cx), mach=jnp.asarray(mach))

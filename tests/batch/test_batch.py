@@ -49,6 +49,28 @@ def test_batch_over_states_and_one_model_leaf_equals_a_loop():
                                    rtol=1e-13)
 
 
+def test_batch_over_model_leaves_only_shares_the_initial_state():
+    # x0_axes=None: every member starts from the same state (propagate_batch gives each its
+    # copy); the members differ by C_D alone
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    cds = [0.2, 0.3, 0.5]
+    models = Model(vehicle=model.vehicle, planet=model.planet, atmosphere=model.atmosphere,
+                   wind=model.wind, aero=aero.DragCoefficient(C_D=jnp.asarray(cds)),
+                   rates=model.rates)
+    axes = Model(vehicle=None, planet=None, atmosphere=None, wind=None,
+                 aero=aero.DragCoefficient(C_D=0), rates=model.rates)
+    tr = propagate_batch(models, _x0(1000.0), model_axes=axes, x0_axes=None, **KW)
+    assert tr.x_end.r_I.shape == (3, 3)
+    for i, cd in enumerate(cds):
+        m = Model(vehicle=model.vehicle, planet=model.planet, atmosphere=model.atmosphere,
+                  wind=model.wind, aero=aero.DragCoefficient(C_D=jnp.asarray(cd)),
+                  rates=model.rates)
+        one = propagate(m, _x0(1000.0), **KW)
+        for a, b in zip(jax.tree.leaves(tr.x_end), jax.tree.leaves(one.x_end)):
+            np.testing.assert_allclose(np.asarray(a[i]), np.asarray(b), rtol=1e-13, atol=1e-12)
+        assert int(tr.status[i]) == int(one.status)
+
+
 def test_batch_rejects_bad_axes():
     model = flat_model(aero.NoAero())
     with pytest.raises(ValueError, match="nothing is batched"):
