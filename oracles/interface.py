@@ -47,6 +47,29 @@ class FlightCondition(NamedTuple):
 FLIGHT_CONDITION_FIELDS = FlightCondition._fields
 
 
+def direction(fc, v_air_B=None, xp=None):
+    """``(v/V, w/V)`` = ``(sin β, cos β sin α)``, the air-relative velocity's direction in B
+    (the form the coefficient models are written in).
+
+    From the angles of ``fc``; or, when the caller knows the air-relative body velocity
+    ``v_air_B = (u, v, w)`` that ``fc`` was formed from (the JAX propagator passes it in
+    ``AeroContext.v_air_B``), from its components: the same numbers to round-off for one
+    division instead of the five transcendental functions of α, β and their sines and
+    cosines, which were most of the roofline batch's CPU time (docs/speed.md, fifth round).
+    Zero at zero airspeed, with zero derivatives there. ``xp``: ``numpy`` (default) or
+    ``jax.numpy``.
+    """
+    if xp is None:
+        import numpy as xp
+    if v_air_B is None:
+        beta = xp.asarray(fc.beta)
+        return xp.sin(beta), xp.cos(beta) * xp.sin(xp.asarray(fc.alpha))
+    V = xp.asarray(fc.V)
+    moving = V > 0.0
+    inv_V = xp.where(moving, 1.0 / xp.where(moving, V, 1.0), 0.0)
+    return v_air_B[1] * inv_V, v_air_B[2] * inv_V
+
+
 class OracleRequest(NamedTuple):
     """One step's question to an oracle (numpy values on the oracle side).
 

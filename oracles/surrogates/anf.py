@@ -28,6 +28,7 @@ from typing import Any, NamedTuple
 
 import numpy
 
+from oracles.interface import direction
 from oracles.surrogates import _interp
 
 TABLE_IX = "anf_drev_table_ix_multifit.csv"
@@ -112,7 +113,7 @@ def uncertainty() -> Params:
     return Params(*(RELATIVE_SIGMA[k] * numpy.abs(v) for k, v in zip(Params._fields, p)))
 
 
-def coefficients(fc, params: Params, xp=numpy):
+def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
     """Six body-axis coefficients of one vehicle.
 
     Arguments:
@@ -120,6 +121,9 @@ def coefficients(fc, params: Params, xp=numpy):
             beta, p_hat, q_hat, r_hat (alpha_t is recomputed from alpha and beta).
         params: :class:`Params` (numpy or JAX arrays).
         xp: array namespace, ``numpy`` or ``jax.numpy``.
+        v_air_B: optional (u, v, w) air-relative body velocity that ``fc`` was formed from:
+            then v/V and w/V come from it, not from alpha and beta
+            (:func:`oracles.interface.direction`; the same values to round-off).
 
     Returns:
         ``(C, out_of_range)``: C of shape (6,) ordered (C_A, C_Y, C_N, C_LL, C_M, C_LN);
@@ -135,9 +139,7 @@ def coefficients(fc, params: Params, xp=numpy):
     cxd2 = xp.asarray(params.C_Xd2)
     c_xd2 = _interp.smoothstep(mach, CD_DELTA2[0][0], CD_DELTA2[1][0], cxd2[0], cxd2[1], xp)
 
-    alpha, beta = xp.asarray(fc.alpha), xp.asarray(fc.beta)
-    v_V = xp.sin(beta)
-    w_V = xp.cos(beta) * xp.sin(alpha)
+    v_V, w_V = direction(fc, v_air_B, xp)
     sin2_at = v_V * v_V + w_V * w_V
 
     C = xp.stack([

@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy
 
+from oracles.interface import direction
 from oracles.surrogates import _interp
 
 GAMMA = 1.4  #: ratio of specific heats of the range air
@@ -89,7 +90,7 @@ def cp_max(mach, gamma=GAMMA):
     return (ratio - 1.0) * 2.0 / (gamma * m2)
 
 
-def coefficients(fc, params: Params, xp=numpy):
+def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
     """Six body-axis coefficients of one vehicle (same contract as :func:`oracles.surrogates.anf.coefficients`).
 
     Returns ``(C, out_of_range)``; out_of_range is True when Mach is outside ``MACH_RANGE``
@@ -97,9 +98,7 @@ def coefficients(fc, params: Params, xp=numpy):
     """
     mach, off_mach = _interp.clamp(fc.mach, *MACH_RANGE, xp)
     p = Params(*(xp.asarray(v) for v in params))
-    alpha, beta = xp.asarray(fc.alpha), xp.asarray(fc.beta)
-    v_V = xp.sin(beta)
-    w_V = xp.cos(beta) * xp.sin(alpha)
+    v_V, w_V = direction(fc, v_air_B, xp)
     s2 = v_V * v_V + w_V * w_V
 
     c_a0 = p.K_fore * cp_max(mach) + p.f_base * 2.0 / (GAMMA * mach * mach)

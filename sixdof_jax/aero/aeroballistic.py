@@ -27,6 +27,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from oracles.interface import direction
+
 from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax.aero.base import STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
 
@@ -58,25 +60,6 @@ def _interp_short(x, xp, fp):
         f = seg if f is None else jnp.where(x >= xp[i - 1], seg, f)
     f = jnp.where(x < xp[0], fp[0], f)
     return jnp.where(x > xp[-1], fp[-1], f)
-
-
-def _direction(fc, ctx):
-    """``(v/V, w/V)`` = ``(sin β, sin α cos β)``: from the air-relative velocity components
-    when the caller passes them (``ctx.v_air_B``), else from the angles.
-
-    The same numbers to round-off. Why both: the components need one division, the angles
-    five transcendental functions per evaluation (α and β in the air data, then sin α,
-    sin β, cos β here), which cost the roofline batch 1.6x its CPU time (docs/speed.md,
-    fifth round); XLA drops the unused angles from the compiled step. Both are zero, with
-    zero derivatives, at zero airspeed.
-    """
-    v_air_B = None if ctx is None else getattr(ctx, "v_air_B", None)
-    if v_air_B is None:
-        cb = jnp.cos(fc.beta)
-        return jnp.sin(fc.beta), jnp.sin(fc.alpha) * cb
-    moving = fc.V > 0.0
-    inv_V = jnp.where(moving, 1.0 / jnp.where(moving, fc.V, 1.0), 0.0)
-    return v_air_B[1] * inv_V, v_air_B[2] * inv_V
 
 
 @pytree_dataclass
@@ -113,7 +96,8 @@ class Aeroballistic:
         return _interp_short(M, mt, ct), out
 
     def __call__(self, fc, ctx) -> AeroResult:
-        vV, wV = _direction(fc, ctx)
+        # from ctx.v_air_B when the propagator passes it: no trigonometry (direction())
+        vV, wV = direction(fc, getattr(ctx, "v_air_B", None), jnp)
         d2 = vV * vV + wV * wV
         C_X0, out = self._C_X0(fc.mach)
         C_m = self.C_ma + self.C_ma3 * d2

@@ -26,7 +26,10 @@ class Surrogate:
     def __call__(self, fc, ctx):
         from oracles.surrogates import SURROGATES
 
-        C, out_of_range = SURROGATES[self.name].coefficients(fc, self.params, xp=jnp)
+        # the velocity components when the propagator passes them: v/V, w/V without the
+        # trigonometry of alpha and beta (oracles.interface.direction)
+        C, out_of_range = SURROGATES[self.name].coefficients(
+            fc, self.params, xp=jnp, v_air_B=getattr(ctx, "v_air_B", None))
         status = jnp.where(out_of_range, STATUS_OUT_OF_RANGE, STATUS_OK).astype(jnp.int32)
         return AeroResult(C=jnp.asarray(C, dtype=float), status=status)
 

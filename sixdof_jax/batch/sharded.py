@@ -115,6 +115,9 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     # read from the concrete vehicle here: inside the compiled program it is traced
     # (Vehicle.mass_structure; constant-mass terms are then not formed)
     static["_mass_structure"] = model.vehicle.mass_structure()
+    # the RK4 stages written out: under vmap 5-15% faster than propagate's rolled stages
+    # (integrate._rk4_flat), for a larger program
+    static["_rolled_stages"] = False
     dynamic = propagate_kwargs  # dt, t0, t_final, stop_alt_m: traced, shared by the batch
     devices = tuple(jax.devices() if devices is None else devices)
     nd = len(devices)

@@ -131,9 +131,21 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
     return _unflat(y1), res1
 
 
-def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None):
+#: RK4 weights and nodes of stages 2-4 (stage 1 is the aero call at X(t_n))
+_RK4_C = (0.5, 0.5, 1.0)
+_RK4_B = (2.0, 2.0, 1.0)
+
+
+def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rolled=False):
     """:func:`rk4_step` on a flat state vector (:func:`_flat`): the stages are combined as
-    one vector; the equations of motion see a :class:`State`."""
+    one vector; the equations of motion see a :class:`State`.
+
+    ``rolled`` (static): stages 2-4 as a ``fori_loop`` over one traced stage instead of
+    three traced copies: the same arithmetic in the same order (the same numbers), a
+    program about half the size, so tracing takes half as long and XLA's compile about 30%
+    less; for one trajectory it runs as fast, for a ``vmap`` batch 5-15% slower, so
+    ``propagate`` rolls and ``propagate_batch`` does not (docs/speed.md, fifth round).
+    """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
     if freeze not in FREEZES:
@@ -159,6 +171,16 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None):
         return _flat(state_derivative(model, xs, ts, res.C, ad, extra_B=extra_B)[0])
 
     k1 = _flat(state_derivative(model, x, t, res1.C, ad1, extra_B=extra_B)[0])
+    if rolled:
+        c, b = jnp.asarray(_RK4_C), jnp.asarray(_RK4_B)
+
+        def stage(i, carry):  # k_{i+2} from k_{i+1}; the sum k1 + 2 k2 + 2 k3 + k4 in order
+            k, acc = carry
+            k = f(y + c[i] * dt * k, t + c[i] * dt)
+            return k, acc + b[i] * k
+
+        _, acc = jax.lax.fori_loop(0, 3, stage, (k1, k1))
+        return _renormalize(y + dt * (acc / 6.0)), res1
     k2 = f(y + 0.5 * dt * k1, t + 0.5 * dt)
     k3 = f(y + 0.5 * dt * k2, t + 0.5 * dt)
     k4 = f(y + dt * k3, t + dt)  # erratum: the paper prints k1 here
@@ -345,10 +367,11 @@ def _scan_keep_first(step, carry, n, y0):
 
 @functools.partial(
     jax.jit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress",
-                              "freeze", "mass_structure")
+                              "freeze", "mass_structure", "rolled_stages")
 )
 def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, scheme,
-               ground_stop, progress, freeze="coefficients", mass_structure="general"):
+               ground_stop, progress, freeze="coefficients", mass_structure="general",
+               rolled_stages=False):
     # zero mass-flow terms and a diagonal inertia, known from concrete values before jit, are
     # not formed at every stage (Vehicle.specialized; the same values to round-off)
     model = dataclasses.replace(model, vehicle=model.vehicle.specialized(mass_structure))
@@ -362,7 +385,8 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         h = jnp.clip(t_final - t, 0.0, dt) if has_t_final else dt
 
         def advance(_):
-            return _rk4_flat(model, x, t, h, scheme=scheme, step=n, freeze=freeze)
+            return _rk4_flat(model, x, t, h, scheme=scheme, step=n, freeze=freeze,
+                             rolled=rolled_stages)
 
         def hold(_):
             return x, AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32))
@@ -501,6 +525,7 @@ def propagate(
     progress: bool = False,
     freeze: str = "coefficients",
     _mass_structure: str | None = None,
+    _rolled_stages: bool = True,
 ) -> Trajectory:
     """Propagate one vehicle with fixed-step RK4 inside ``jit``.
 
@@ -527,6 +552,9 @@ def propagate(
             vehicle's :meth:`~sixdof_jax.core.vehicle.Vehicle.mass_structure` read from
             concrete values by a caller that traces this function; by default it is read
             here, ``"general"`` when the vehicle is traced.
+        _rolled_stages: internal: RK4 stages 2-4 as a loop (default; a smaller program,
+            the same numbers) or written out (``propagate_batch``: faster under ``vmap``);
+            see ``_rk4_flat``.
 
     Returns:
         A :class:`Trajectory`.
@@ -554,7 +582,7 @@ def propagate(
             model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0,
             n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
             ground_stop=ground_stop, progress=progress, freeze=freeze,
-            mass_structure=_mass_structure,
+            mass_structure=_mass_structure, rolled_stages=bool(_rolled_stages),
         )
         if progress:
             jax.block_until_ready(traj)
