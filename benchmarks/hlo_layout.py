@@ -97,7 +97,8 @@ def main(argv=None):
             jax.tree.structure(x0), (0,) * len(jax.tree.leaves(x0)),
             tuple(sorted({"n_steps": args.steps, "save_every": args.steps,
                           "scheme": case.scheme,
-                          "_mass_structure": static["mass_structure"]}.items())),
+                          "_mass_structure": static["mass_structure"],
+                          "_rolled_stages": False}.items())),  # as propagate_batch
             tuple(jax.devices()[:1])).lower(case.model, x0, {"dt": case.dt,
                                                              "stop_alt_m": None}),
         "batch-major": lambda: batch_major._program(
