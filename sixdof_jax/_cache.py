@@ -9,7 +9,8 @@ them instead of compiling. Where it lives, in order:
   ``none``) turns it off, any other value is the directory to use;
 * otherwise ``$XDG_CACHE_HOME/sixdof_jax/jax``, i.e. ``~/.cache/sixdof_jax/jax``.
 
-The library itself never switches the cache on (a user's own program decides that with
+With it, :mod:`sixdof_jax._exported` keeps the traced programs in ``<cache>/exported``, so
+that a warm run skips tracing as well as XLA. The library itself never switches the cache on (a user's own program decides that with
 ``jax.config``); :func:`enable_compilation_cache` is what the CLI calls, and a Python user may
 call it too.
 """
@@ -63,4 +64,8 @@ def enable_compilation_cache(enabled: bool = True) -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(d))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # and the traced programs themselves, so that a warm run skips tracing too
+    from sixdof_jax import _exported
+
+    _exported.enable(d / "exported")
     return d

@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax import _exported
 from sixdof_jax._checks import is_concrete
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
@@ -141,8 +142,8 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
     one vector; the equations of motion see a :class:`State`.
 
     ``rolled`` (static): stages 2-4 as a ``fori_loop`` over one traced stage instead of
-    three traced copies: the same arithmetic in the same order (the same numbers), a
-    program about half the size, so tracing takes half as long and XLA's compile about 30%
+    three traced copies: the same sums in the same order (the same numbers to round-off:
+    the compiler may contract them differently), a program about half the size, so tracing takes half as long and XLA's compile about 30%
     less; for one trajectory it runs as fast, for a ``vmap`` batch 5-15% slower, so
     ``propagate`` rolls and ``propagate_batch`` does not (docs/speed.md, fifth round).
     """
@@ -478,6 +479,13 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
     )
 
 
+def _trajectory_like(x0: State) -> Trajectory:
+    """A :class:`Trajectory` of ``_propagate``'s output structure (placeholder leaves)."""
+    z = 0.0
+    return Trajectory(t=z, x=x0, C=z, aero_status=z, valid=z, status=z, t_event=z, t_end=z,
+                      x_end=x0, n_steps=z, n_out_of_range=z, x_event=x0)
+
+
 # The open progress bar of the running `propagate` call. It lives at module level because the
 # jitted program is cached across calls and must not close over a per-call object; it is set
 # and cleared around each call with progress=True.
@@ -578,12 +586,13 @@ def propagate(
 
         _PBAR["bar"] = tqdm(total=n_steps // save_every, unit="block", desc="propagate")
     try:
-        traj = _propagate(
-            model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0,
-            n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
-            ground_stop=ground_stop, progress=progress, freeze=freeze,
-            mass_structure=_mass_structure, rolled_stages=bool(_rolled_stages),
-        )
+        # through a serialized program when the command line keeps them (_exported)
+        traj = _exported.call(
+            "propagate", _propagate, (model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0),
+            dict(n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
+                 ground_stop=ground_stop, progress=progress, freeze=freeze,
+                 mass_structure=_mass_structure, rolled_stages=bool(_rolled_stages)),
+            out_like=_trajectory_like(x0))
         if progress:
             jax.block_until_ready(traj)
     finally:

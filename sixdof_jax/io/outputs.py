@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax import _exported
 from sixdof_jax.aero.base import loads_B
 from sixdof_jax.aero.models import NoAero
 from sixdof_jax.env.airdata import air_data
@@ -135,7 +136,10 @@ def _table_model(model):
 
 
 def _table(model, xs, ts, Cs):
-    return _table_jit(_table_model(model), xs, ts, Cs)
+    # through a serialized program when the command line keeps them (sixdof_jax._exported)
+    return _exported.call("table", _table_jit, (_table_model(model), xs, ts, Cs), {},
+                          out_like={name: 0.0 for name, _ in COLUMNS},
+                          compiler_options={"xla_backend_optimization_level": 0})
 
 
 def trajectory_table(traj, model, *, valid_only: bool = True) -> dict[str, np.ndarray]:

@@ -1,0 +1,152 @@
+"""Serialized programs for the command line: a warm run skips tracing, not only XLA.
+
+JAX's persistent compilation cache (``sixdof_jax/_cache.py``) is keyed by the lowered
+program, so a run must trace and lower its programs before it can look them up: for NESC
+case 6 about 1.5 s of Python for the propagator and most of a second for the outputs table,
+more than the cache then saves (docs/speed.md, fifth round). :func:`call` keeps each program
+the command line runs as a ``jax.export`` serialization in ``<cache>/exported``, under a key
+of everything that determines the program, and a later run with the same key deserializes it
+(milliseconds) and calls it; its compile then hits the persistent cache.
+
+The key is a SHA-256 of: the program's name; its static arguments (``repr``); the input
+tree's structure (``str`` of the treedef: node types and their static fields); every input
+leaf's shape and dtype; the versions of jax and jaxlib; a digest of every ``.py`` file of
+``sixdof_jax`` and ``oracles`` (so any change of the code makes new keys); ``XLA_FLAGS``; the
+backend and its device count; and the x64 setting. A stale file can only be unused, never
+read for another program.
+
+It is used only where it can be: when :func:`enable` has been called (the command line does,
+with the compilation cache; the library alone never does), with concrete inputs (a call under
+``jit``, ``vmap`` or ``grad`` is an ordinary call), and for programs without host callbacks
+(a progress bar or a callback oracle cannot be serialized: the export fails and the call
+runs as usual). A file that cannot be read is replaced; nothing is lost either way.
+
+Files are read with ``jax.export.deserialize`` (StableHLO bytecode in a flatbuffer; hence
+the ``flatbuffers`` dependency, which is jax's own for this), never with pickle, and live
+in the user's own cache directory.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.util
+import os
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sixdof_jax._checks import is_concrete
+
+__all__ = ["ENV_VAR", "enable", "call", "directory"]
+
+_STATE: dict[str, Path | None] = {"dir": None}
+
+
+#: environment variable: ``off`` (or ``0``, ``no``, ``false``, ``none``) keeps the command line
+#: from serializing programs (it then traces every run, as the library does)
+ENV_VAR = "SIXDOF_JAX_EXPORTED"
+_OFF = ("off", "0", "no", "false", "none")
+
+
+def enable(directory: Path | None) -> Path | None:
+    """Keep serialized programs in ``directory`` (``None``: off, the default; also off when
+    ``SIXDOF_JAX_EXPORTED=off`` or the ``flatbuffers`` module is missing)."""
+    if os.environ.get(ENV_VAR, "").strip().lower() in _OFF and os.environ.get(ENV_VAR):
+        directory = None
+    if directory is not None and importlib.util.find_spec("flatbuffers") is None:
+        directory = None  # jax.export cannot serialize without it: trace as before
+    if directory is not None:
+        try:
+            Path(directory).mkdir(parents=True, exist_ok=True)
+        except OSError:
+            directory = None
+    _STATE["dir"] = None if directory is None else Path(directory)
+    return _STATE["dir"]
+
+
+def directory() -> Path | None:
+    """Where serialized programs are kept, or ``None`` when off."""
+    return _STATE["dir"]
+
+
+@functools.lru_cache(maxsize=1)
+def _source_digest() -> str:
+    h = hashlib.sha256()
+    for pkg in ("sixdof_jax", "oracles"):
+        root = Path(__import__(pkg).__file__).resolve().parent
+        for p in sorted(root.rglob("*.py")):
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _key(name, static, in_tree, leaves) -> str:
+    import jaxlib
+
+    parts = [
+        name, repr(sorted(static.items())), str(in_tree),
+        repr([(tuple(np.shape(x)), str(jnp.result_type(x))) for x in leaves]),
+        jax.__version__, jaxlib.__version__, _source_digest(), os.environ.get("XLA_FLAGS", ""),
+        jax.default_backend(), str(jax.device_count()), str(jax.config.jax_enable_x64),
+    ]
+    return hashlib.sha256("\x00".join(parts).encode()).hexdigest()[:32]
+
+
+def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like: Any,
+         compiler_options: dict[str, Any] | None = None):
+    """``fn(*args, **static)`` through a serialized program when :func:`enable` is on.
+
+    Arguments:
+        name: the program's name (a file-name prefix, part of the key, and the name of its
+            persistent-cache entry).
+        fn: the jitted function.
+        args: its array arguments (any pytree).
+        static: its static keyword arguments (hashable values with a faithful ``repr``).
+        out_like: a pytree of the structure ``fn`` returns (leaf values ignored), to
+            rebuild the result from the program's flat outputs.
+        compiler_options: XLA options for compiling the deserialized program (``fn``'s own
+            ``jax.jit`` options do not carry over).
+    """
+    d = _STATE["dir"]
+    leaves, in_tree = jax.tree.flatten(args)
+    if d is None or static.get("progress") or not all(is_concrete(x) for x in leaves):
+        return fn(*args, **static)
+    out_tree = jax.tree.structure(out_like)
+    path = d / f"{name}-{_key(name, static, in_tree, leaves)}.jaxexport"
+    exp = None
+    if path.is_file():
+        try:
+            exp = jax.export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # a truncated or foreign file: export again below
+            exp = None
+    if exp is None or exp.out_tree.num_leaves != out_tree.num_leaves:
+        inner = getattr(fn, "__wrapped__", fn)  # the traced function, not its jit wrapper
+
+        def flat(*ls):
+            return jax.tree.leaves(inner(*jax.tree.unflatten(in_tree, ls), **static))
+
+        flat.__name__ = name  # names the persistent-cache entry
+        try:
+            exp = jax.export.export(jax.jit(flat))(
+                *[jax.ShapeDtypeStruct(np.shape(x), jnp.result_type(x)) for x in leaves])
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_bytes(exp.serialize())
+            os.replace(tmp, path)
+        except Exception:  # host callbacks, an unwritable directory: run it as usual
+            return fn(*args, **static)
+    out = _runner(exp, name, compiler_options)(*leaves)
+    if len(out) != out_tree.num_leaves:  # a program of another structure: never used
+        return fn(*args, **static)
+    return jax.tree.unflatten(out_tree, out)
+
+
+def _runner(exp, name, compiler_options):
+    def run(*ls):
+        return exp.call(*ls)
+
+    run.__name__ = name  # names the persistent-cache entry ("jit_<name>-...")
+    return jax.jit(run, compiler_options=compiler_options)

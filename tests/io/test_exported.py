@@ -1,0 +1,119 @@
+"""Serialized programs (sixdof_jax._exported): a kept program gives the trajectory a traced
+one gives, bit for bit; a bad file is replaced; traced calls, progress bars and other settings
+never read a file made for something else."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tests.helpers import flat_model
+
+from oracles.interface import OracleReply
+from sixdof_jax import _exported, aero
+from sixdof_jax.aero.callback import Callback
+from sixdof_jax.core.integrate import propagate
+from sixdof_jax.core.state import State
+
+KW = dict(dt=0.01, n_steps=20, save_every=5, stop_alt_m=None)
+
+
+def _x0(h=1000.0):
+    return State(r_I=jnp.array([0.0, 0.0, -h]), v_B=jnp.array([200.0, 3.0, 5.0]),
+                 att=jnp.array([1.0, 0.0, 0.0, 0.0]), omega_B=jnp.array([0.1, 0.2, -0.1]))
+
+
+@pytest.fixture
+def kept(tmp_path):
+    d = _exported.enable(tmp_path / "exported")
+    assert d is not None
+    yield d
+    _exported.enable(None)
+
+
+def _files(d):
+    return sorted(p.name for p in d.glob("*.jaxexport"))
+
+
+def _same(a, b):
+    for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        assert np.array_equal(np.asarray(u), np.asarray(v))
+
+
+def test_a_kept_program_gives_the_traced_trajectory(kept):
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    first = propagate(model, _x0(), **KW)  # traced, exported, kept
+    assert len(_files(kept)) == 1 and _files(kept)[0].startswith("propagate-")
+    second = propagate(model, _x0(), **KW)  # read back
+    _exported.enable(None)
+    plain = propagate(model, _x0(), **KW)
+    _same(first, plain)
+    _same(second, plain)
+    assert type(second) is type(plain) and second.event == plain.event
+
+
+def test_a_bad_file_is_replaced(kept):
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    want = propagate(model, _x0(), **KW)
+    (path,) = kept.glob("*.jaxexport")
+    path.write_bytes(b"not a program")
+    _same(propagate(model, _x0(), **KW), want)
+    assert path.stat().st_size > 100  # written again
+
+
+def test_settings_and_shapes_are_part_of_the_key(kept):
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    propagate(model, _x0(), **KW)
+    propagate(model, _x0(), **{**KW, "n_steps": 40})
+    propagate(model, _x0(), **{**KW, "scheme": "standard"})
+    euler = State(r_I=_x0().r_I, v_B=_x0().v_B, att=jnp.zeros(3), omega_B=_x0().omega_B)
+    propagate(model, euler, **KW)
+    assert len(_files(kept)) == 4
+
+
+def test_the_code_is_part_of_the_key(monkeypatch):
+    args = (np.zeros(3),)
+    leaves, tree = jax.tree.flatten(args)
+    a = _exported._key("p", {}, tree, leaves)
+    monkeypatch.setattr(_exported, "_source_digest", lambda: "changed")
+    assert _exported._key("p", {}, tree, leaves) != a
+
+
+def test_traced_calls_and_progress_bars_are_ordinary_calls(kept):
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+
+    def final_x(h):
+        return propagate(model, _x0(h), **KW).x_end.r_I[0]
+
+    g = jax.grad(final_x)(1000.0)
+    xs = jax.vmap(final_x)(jnp.array([900.0, 1000.0]))
+    propagate(model, _x0(), progress=True, **KW)
+    assert _files(kept) == []
+    _exported.enable(None)
+    assert float(g) == float(jax.grad(final_x)(1000.0))
+    np.testing.assert_array_equal(np.asarray(xs), np.asarray(jax.vmap(final_x)(jnp.array([900.0, 1000.0]))))
+
+
+def test_environment_switch_and_default(monkeypatch, tmp_path):
+    assert _exported.directory() is None  # the library alone keeps nothing
+    monkeypatch.setenv(_exported.ENV_VAR, "off")
+    assert _exported.enable(tmp_path / "e") is None
+    assert not (tmp_path / "e").exists()
+
+
+class _Drag:  # a numpy oracle behind the callback bridge
+    stateless = True
+
+    def evaluate(self, req):
+        return OracleReply(C=np.array([0.3, 0, 0, 0, 0, 0]))
+
+
+def test_a_callback_oracle_runs_as_usual(kept):
+    # a host callback cannot be serialized: the export fails and the call is an ordinary one
+    model = flat_model(Callback(_Drag()))
+    got = propagate(model, _x0(), **KW)
+    assert _files(kept) == []
+    _exported.enable(None)
+    _same(got, propagate(model, _x0(), **KW))
