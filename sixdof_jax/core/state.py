@@ -17,6 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from sixdof_jax import _exported
 from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax.env.planet import Planet, R_EI, R_VE, ecef_to_geodetic, geodetic_to_ecef, omega_IE_I
 from sixdof_jax.core.rotations import (
@@ -120,8 +121,13 @@ def initial_state(
     if attitude not in ("quaternion", "euler"):
         raise ValueError(f"attitude={attitude!r} is not one of ('quaternion', 'euler')")
     f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
-    return _initial_state(planet, f(lat), f(lon), f(alt), f(v_NED), f(euler), f(omega_B),
-                          f(t0), f(north), f(east), rates=rates, attitude=attitude)
+    # through a serialized program when the command line keeps them (sixdof_jax._exported)
+    return _exported.call(
+        "initial_state", _initial_state,
+        (planet, f(lat), f(lon), f(alt), f(v_NED), f(euler), f(omega_B), f(t0), f(north),
+         f(east)),
+        dict(rates=rates, attitude=attitude),
+        out_like=State(r_I=0.0, v_B=0.0, att=0.0, omega_B=0.0))
 
 
 # one compiled program: run eagerly (a case being loaded), the frame chain below is some forty

@@ -53,7 +53,8 @@ def test_second_run_loads_the_cache_and_writes_the_same_outputs(tmp_path):
     entries = sorted(p.name for p in cache.iterdir())
     assert any("propagate" in n for n in entries) and any("table" in n for n in entries)
     # and the traced programs, which the second run reads instead of tracing (_exported)
-    assert {p.name.split("-")[0] for p in (cache / "exported").iterdir()} == {"propagate", "table"}
+    assert {p.name.split("-")[0] for p in (cache / "exported").iterdir()} == {
+        "initial_state", "propagate", "table"}
     second = _run("nesc_01", tmp_path / "b", cache)
     assert second == first
     # nothing new to compile for the same case: no new program entries

@@ -117,3 +117,18 @@ def test_a_callback_oracle_runs_as_usual(kept):
     assert _files(kept) == []
     _exported.enable(None)
     _same(got, propagate(model, _x0(), **KW))
+
+
+def test_initial_state_through_a_kept_program(kept):
+    from sixdof_jax.core.state import initial_state
+    from sixdof_jax.env.planet import Planet
+
+    kw = dict(lat=0.3, lon=-1.1, alt=9000.0, v_NED=[100.0, -20.0, 5.0], euler=[0.1, 0.2, 0.3],
+              omega_B=[0.01, 0.02, 0.03], rates="relative")
+    first = initial_state(Planet.wgs84(), **kw)
+    again = initial_state(Planet.wgs84(), **kw)
+    assert [n.split("-")[0] for n in _files(kept)] == ["initial_state"]
+    _exported.enable(None)
+    plain = initial_state(Planet.wgs84(), **kw)
+    _same(first, plain)
+    _same(again, plain)
