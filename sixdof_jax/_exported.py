@@ -84,6 +84,13 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
+def _faithful(text: str) -> bool:
+    """False when the static part of a call prints an object by its address (``<... at
+    0x...>``: a function, an oracle object) or elides (``...``: a long array): such a text
+    does not determine the program, so it must not key a kept one."""
+    return " at 0x" not in text and "..." not in text
+
+
 def _key(name, static, in_tree, leaves) -> str:
     import jaxlib
 
@@ -113,7 +120,8 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
     """
     d = _STATE["dir"]
     leaves, in_tree = jax.tree.flatten(args)
-    if d is None or static.get("progress") or not all(is_concrete(x) for x in leaves):
+    if (d is None or static.get("progress") or not all(is_concrete(x) for x in leaves)
+            or not _faithful(str(in_tree) + repr(sorted(static.items())))):
         return fn(*args, **static)
     out_tree = jax.tree.structure(out_like)
     path = d / f"{name}-{_key(name, static, in_tree, leaves)}.jaxexport"

@@ -132,3 +132,13 @@ def test_initial_state_through_a_kept_program(kept):
     plain = initial_state(Planet.wgs84(), **kw)
     _same(first, plain)
     _same(again, plain)
+
+
+def test_a_static_part_printed_by_address_is_not_a_key():
+    # a function or an object in a static field prints as "<... at 0x...>": it does not
+    # determine the program, so such a call never reads or writes a kept one
+    assert not _exported._faithful("CustomNode(Coupling[(<function f at 0x7f00>,)], [])")
+    assert not _exported._faithful("[1. 2. ... 9.]")
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    leaves, tree = jax.tree.flatten((model, _x0()))
+    assert _exported._faithful(str(tree))
