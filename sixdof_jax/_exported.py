@@ -124,7 +124,31 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
             or not _faithful(str(in_tree) + repr(sorted(static.items())))):
         return fn(*args, **static)
     out_tree = jax.tree.structure(out_like)
-    path = d / f"{name}-{_key(name, static, in_tree, leaves)}.jaxexport"
+    key = _key(name, static, in_tree, leaves)
+    runner = _RUNNERS.get(key)  # called before in this process: no file, no lowering
+    if runner is None:
+        runner = _load_or_export(d / f"{name}-{key}.jaxexport", name, fn, in_tree, leaves,
+                                 static, out_tree, compiler_options)
+        if runner is None:  # host callbacks, an unwritable directory: run it as usual
+            return fn(*args, **static)
+        _RUNNERS[key] = runner
+    try:
+        out = runner(*leaves)
+    except Exception:  # a kept program that does not take these inputs: never trusted
+        _RUNNERS.pop(key, None)
+        return fn(*args, **static)
+    if len(out) != out_tree.num_leaves:  # a program of another structure: never used
+        return fn(*args, **static)
+    return jax.tree.unflatten(out_tree, out)
+
+
+#: the jitted runners of the programs this process has read or exported, by key
+_RUNNERS: dict[str, Callable] = {}
+
+
+def _load_or_export(path, name, fn, in_tree, leaves, static, out_tree, compiler_options):
+    """The runner of the kept program at ``path``, exported (and written) first when there is
+    none or it cannot be read; ``None`` when the program cannot be exported."""
     exp = None
     if path.is_file():
         try:
@@ -144,12 +168,9 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
             tmp = path.with_suffix(f".tmp{os.getpid()}")
             tmp.write_bytes(exp.serialize())
             os.replace(tmp, path)
-        except Exception:  # host callbacks, an unwritable directory: run it as usual
-            return fn(*args, **static)
-    out = _runner(exp, name, compiler_options)(*leaves)
-    if len(out) != out_tree.num_leaves:  # a program of another structure: never used
-        return fn(*args, **static)
-    return jax.tree.unflatten(out_tree, out)
+        except Exception:
+            return None
+    return _runner(exp, name, compiler_options)
 
 
 def _runner(exp, name, compiler_options):

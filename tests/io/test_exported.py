@@ -29,8 +29,15 @@ def _x0(h=1000.0):
 def kept(tmp_path):
     d = _exported.enable(tmp_path / "exported")
     assert d is not None
+    _exported._RUNNERS.clear()
     yield d
     _exported.enable(None)
+    _exported._RUNNERS.clear()
+
+
+def _new_process():
+    """What a later run starts from: the files, not this process's runners."""
+    _exported._RUNNERS.clear()
 
 
 def _files(d):
@@ -46,10 +53,13 @@ def test_a_kept_program_gives_the_traced_trajectory(kept):
     model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
     first = propagate(model, _x0(), **KW)  # traced, exported, kept
     assert len(_files(kept)) == 1 and _files(kept)[0].startswith("propagate-")
-    second = propagate(model, _x0(), **KW)  # read back
+    again = propagate(model, _x0(), **KW)  # this process's runner
+    _new_process()
+    second = propagate(model, _x0(), **KW)  # read back from the file
     _exported.enable(None)
     plain = propagate(model, _x0(), **KW)
     _same(first, plain)
+    _same(again, plain)
     _same(second, plain)
     assert type(second) is type(plain) and second.event == plain.event
 
@@ -59,6 +69,7 @@ def test_a_bad_file_is_replaced(kept):
     want = propagate(model, _x0(), **KW)
     (path,) = kept.glob("*.jaxexport")
     path.write_bytes(b"not a program")
+    _new_process()
     _same(propagate(model, _x0(), **KW), want)
     assert path.stat().st_size > 100  # written again
 
@@ -126,6 +137,7 @@ def test_initial_state_through_a_kept_program(kept):
     kw = dict(lat=0.3, lon=-1.1, alt=9000.0, v_NED=[100.0, -20.0, 5.0], euler=[0.1, 0.2, 0.3],
               omega_B=[0.01, 0.02, 0.03], rates="relative")
     first = initial_state(Planet.wgs84(), **kw)
+    _new_process()
     again = initial_state(Planet.wgs84(), **kw)
     assert [n.split("-")[0] for n in _files(kept)] == ["initial_state"]
     _exported.enable(None)
