@@ -10,9 +10,9 @@ them instead of compiling. Where it lives, in order:
 * otherwise ``$XDG_CACHE_HOME/sixdof_jax/jax``, i.e. ``~/.cache/sixdof_jax/jax``.
 
 With it, :mod:`sixdof_jax._exported` keeps the traced programs in ``<cache>/exported``, so
-that a warm run skips tracing as well as XLA. The library itself never switches the cache on (a user's own program decides that with
-``jax.config``); :func:`enable_compilation_cache` is what the CLI calls, and a Python user may
-call it too.
+that a warm run skips tracing as well as XLA. The library itself never switches the cache on
+(a user's own program decides that with ``jax.config``); :func:`enable_compilation_cache`
+is what the CLI calls, and a Python user may call it too.
 """
 
 from __future__ import annotations

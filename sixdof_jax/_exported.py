@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax._cache import _OFF  # the same words as SIXDOF_JAX_CACHE's
 from sixdof_jax._checks import is_concrete
 
 __all__ = ["ENV_VAR", "enable", "call", "directory"]
@@ -49,13 +50,12 @@ _STATE: dict[str, Path | None] = {"dir": None}
 #: environment variable: ``off`` (or ``0``, ``no``, ``false``, ``none``) keeps the command line
 #: from serializing programs (it then traces every run, as the library does)
 ENV_VAR = "SIXDOF_JAX_EXPORTED"
-_OFF = ("off", "0", "no", "false", "none")
 
 
 def enable(directory: Path | None) -> Path | None:
     """Keep serialized programs in ``directory`` (``None``: off, the default; also off when
     ``SIXDOF_JAX_EXPORTED=off`` or the ``flatbuffers`` module is missing)."""
-    if os.environ.get(ENV_VAR, "").strip().lower() in _OFF and os.environ.get(ENV_VAR):
+    if os.environ.get(ENV_VAR, "").strip().lower() in _OFF:
         directory = None
     if directory is not None and importlib.util.find_spec("flatbuffers") is None:
         directory = None  # jax.export cannot serialize without it: trace as before
@@ -119,8 +119,10 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
             ``jax.jit`` options do not carry over).
     """
     d = _STATE["dir"]
+    if d is None or static.get("progress"):  # the library's default: nothing else to do
+        return fn(*args, **static)
     leaves, in_tree = jax.tree.flatten(args)
-    if (d is None or static.get("progress") or not all(is_concrete(x) for x in leaves)
+    if (not all(is_concrete(x) for x in leaves)
             or not _faithful(str(in_tree) + repr(sorted(static.items())))):
         return fn(*args, **static)
     out_tree = jax.tree.structure(out_like)

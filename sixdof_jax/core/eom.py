@@ -43,10 +43,11 @@ def aero_coefficients(model, x: State, t, step, dt) -> tuple[AeroResult, AirData
         from sixdof_jax.cfd.frames import cfd_pose
 
         pose = cfd_pose(model.planet, x, t, ref)
-    res = model.aero(ad.fc, AeroContext(t=t, step=step, dt=dt, pose=pose, v_air_B=ad.v_air_B))
-    # computed once: without the barrier XLA fuses the coefficients (trigonometry of α and
-    # β included) into each of their consumers, the force, the moment and the saved value,
-    # and evaluates them three times per step (docs/speed.md)
+    ctx = AeroContext(t=t, step=step, dt=dt, pose=pose, v_air_B=ad.v_air_B)
+    res = model.aero(ad.fc, ctx)
+    # computed once: without the barrier XLA fuses the coefficients (an angle-based model's
+    # trigonometry included) into each of their consumers, the force, the moment and the
+    # saved value, and evaluates them three times per step (docs/speed.md)
     return AeroResult(jax.lax.optimization_barrier(res.C), res.status), ad
 
 

@@ -51,7 +51,8 @@ from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax.aero.tree import stateful_oracles
 from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult, loads_B
 from sixdof_jax.core.eom import aero_coefficients, state_derivative
-from sixdof_jax.env.planet import R_EI, R_VE_sc, check_flat_rotation, ecef_to_geodetic_sc, omega_IE_I
+from sixdof_jax.env.planet import (R_EI, R_VE_sc, check_flat_rotation, ecef_to_geodetic_sc,
+                                   omega_IE_I)
 from sixdof_jax.core.rotations import matvec, quat_normalize
 from sixdof_jax.core.events import (
     COMPLETED,
@@ -143,9 +144,10 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
 
     ``rolled`` (static): stages 2-4 as a ``fori_loop`` over one traced stage instead of
     three traced copies: the same sums in the same order (the same numbers to round-off:
-    the compiler may contract them differently), a program about half the size, so tracing takes half as long and XLA's compile about 30%
-    less; for one trajectory it runs as fast, for a ``vmap`` batch 5-15% slower, so
-    ``propagate`` rolls and ``propagate_batch`` does not (docs/speed.md, fifth round).
+    the compiler may contract them differently), a program about half the size, so tracing
+    takes half as long and XLA's compile about a quarter less; for one trajectory it runs as
+    fast, for a ``vmap`` batch 5-15% slower, so ``propagate`` rolls and ``propagate_batch``
+    does not (docs/speed.md, fifth round).
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
@@ -588,7 +590,8 @@ def propagate(
     try:
         # through a serialized program when the command line keeps them (_exported)
         traj = _exported.call(
-            "propagate", _propagate, (model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0),
+            "propagate", _propagate,
+            (model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0),
             dict(n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
                  ground_stop=ground_stop, progress=progress, freeze=freeze,
                  mass_structure=_mass_structure, rolled_stages=bool(_rolled_stages)),

@@ -115,7 +115,10 @@ def _sample(model, x, t, C):
 # LLVM -O0: the table runs once over a few hundred samples, so machine-code quality is
 # irrelevant and the compile (a second one after propagate's, on a cold cache) takes about
 # half as long; results are the same (HLO optimizations and float semantics are unchanged)
-@functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
+_TABLE_OPTIONS = {"xla_backend_optimization_level": 0}
+
+
+@functools.partial(jax.jit, compiler_options=_TABLE_OPTIONS)
 def _table_jit(model, xs, ts, Cs):
     return jax.vmap(lambda x, t, C: _sample(model, x, t, C))(xs, ts, Cs)
 
@@ -139,7 +142,7 @@ def _table(model, xs, ts, Cs):
     # through a serialized program when the command line keeps them (sixdof_jax._exported)
     return _exported.call("table", _table_jit, (_table_model(model), xs, ts, Cs), {},
                           out_like={name: 0.0 for name, _ in COLUMNS},
-                          compiler_options={"xla_backend_optimization_level": 0})
+                          compiler_options=_TABLE_OPTIONS)
 
 
 def trajectory_table(traj, model, *, valid_only: bool = True) -> dict[str, np.ndarray]:
