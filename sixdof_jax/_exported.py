@@ -116,8 +116,11 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
         out_like: a pytree of the structure ``fn`` returns (leaf values ignored), to
             rebuild the result from the program's flat outputs.
         compiler_options: XLA options for compiling the deserialized program (``fn``'s own
-            ``jax.jit`` options do not carry over).
+            ``jax.jit`` options do not carry over); by default ``fn.compiler_options``
+            where it has them (:class:`sixdof_jax._xla_flags.ScalarJit`).
     """
+    if compiler_options is None:
+        compiler_options = getattr(fn, "compiler_options", None)
     d = _STATE["dir"]
     if d is None or static.get("progress"):  # the library's default: nothing else to do
         return fn(*args, **static)

@@ -21,14 +21,20 @@ then says so, once). It never overrides a choice already made:
 
 The results are the same either way (the same HLO, emitted differently); only the time
 differs. ``benchmarks/bench_small_loops.py`` measures both.
+
+Beside it, per program rather than per process: :data:`SCALAR_PROGRAM_OPTIONS`, the compiler
+options of the programs that work on one trajectory, and :class:`ScalarJit`, which applies
+them to concrete calls only.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 
-__all__ = ["ENV_VAR", "OPTION", "DEFAULT_BYTES", "configure", "threshold_flag"]
+__all__ = ["ENV_VAR", "OPTION", "DEFAULT_BYTES", "SCALAR_PROGRAM_OPTIONS", "ScalarJit",
+           "configure", "threshold_flag"]
 
 ENV_VAR = "SIXDOF_JAX_SMALL_LOOP_BYTES"
 OPTION = "xla_cpu_small_while_loop_byte_threshold"
@@ -90,3 +96,41 @@ def configure(environ=os.environ) -> bool:
         return False
     environ["XLA_FLAGS"] = threshold_flag(flags, n)
     return True
+
+
+#: Compiler options (``jax.jit(..., compiler_options=...)``) for the programs that work on one
+#: trajectory's scalars and run once per call from Python: ``propagate`` called with concrete
+#: arguments, a case's initial state, the outputs table. XLA:CPU's newer (MLIR) fusion
+#: emitters pay off in the loops over a batch, where they vectorize; on scalar kernels they
+#: emit the same code at about twice the compile time of the older emitters. With these
+#: options a cold ``propagate`` of NESC case 6 compiles about 1.5x faster and runs as fast
+#: (docs/speed.md, sixth round). Batched programs (``propagate_batch``, a ``propagate`` under
+#: ``vmap`` or an outer ``jit``) keep XLA's defaults. Other backends ignore the option.
+SCALAR_PROGRAM_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+class ScalarJit:
+    """``fun`` jitted twice: with :data:`SCALAR_PROGRAM_OPTIONS` for a call whose positional
+    arguments are all concrete arrays (one trajectory, from Python), with XLA's defaults
+    otherwise (under ``vmap``, an outer ``jit`` or ``grad``: possibly a batch). Keyword
+    arguments are the static ones; ``jit_kwargs`` go to both ``jax.jit`` calls.
+
+    ``__wrapped__`` is ``fun`` and ``compiler_options`` the concrete call's options (what
+    :func:`sixdof_jax._exported.call` compiles a kept program with).
+    """
+
+    def __init__(self, fun, **jit_kwargs):
+        import jax
+
+        functools.update_wrapper(self, fun)
+        self.compiler_options = dict(SCALAR_PROGRAM_OPTIONS)
+        self._traced = jax.jit(fun, **jit_kwargs)
+        self._concrete = jax.jit(fun, compiler_options=self.compiler_options, **jit_kwargs)
+
+    def __call__(self, *args, **static):
+        import jax
+
+        from sixdof_jax._checks import is_concrete
+
+        concrete = all(is_concrete(x) for x in jax.tree.leaves(args))
+        return (self._concrete if concrete else self._traced)(*args, **static)

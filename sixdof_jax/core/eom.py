@@ -34,9 +34,12 @@ class Loads(NamedTuple):
     g_I: jax.Array  #: (3,) gravitational acceleration in I [m/s^2]
 
 
-def aero_coefficients(model, x: State, t, step, dt) -> tuple[AeroResult, AirData]:
-    """Ask the model's aero for its coefficients at state ``x`` (one oracle call)."""
-    ad = air_data(model, x, t, model.rates)
+def aero_coefficients(model, x: State, t, step, dt,
+                      ad: AirData | None = None) -> tuple[AeroResult, AirData]:
+    """Ask the model's aero for its coefficients at state ``x`` (one oracle call); ``ad``:
+    the air data at ``(x, t)`` when the caller has formed them already."""
+    if ad is None:
+        ad = air_data(model, x, t, model.rates)
     pose = None
     ref = _tree.frame_reference(model.aero)  # anywhere in the tree (a Callback inside Sum)
     if ref is not None:  # a CFD oracle: send the grid pose too (frame chain, eqs. 11-24)

@@ -48,9 +48,11 @@ from sixdof_jax import _exported
 from sixdof_jax._checks import is_concrete
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
+from sixdof_jax._xla_flags import ScalarJit
 from sixdof_jax.aero.tree import stateful_oracles
 from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult, loads_B
 from sixdof_jax.core.eom import aero_coefficients, state_derivative
+from sixdof_jax.env.airdata import air_data
 from sixdof_jax.env.planet import (R_EI, R_VE_sc, check_flat_rotation, ecef_to_geodetic_sc,
                                    omega_IE_I)
 from sixdof_jax.core.rotations import matvec, quat_normalize
@@ -133,21 +135,24 @@ def rk4_step(model, x: State, t, dt, *, scheme: str = "frozen", step=0,
     return _unflat(y1), res1
 
 
-#: RK4 weights and nodes of stages 2-4 (stage 1 is the aero call at X(t_n))
-_RK4_C = (0.5, 0.5, 1.0)
-_RK4_B = (2.0, 2.0, 1.0)
+#: RK4 nodes and weights (paper eqs. 7-8, k4 corrected): X_i = X_n + c_i Δt k_{i-1},
+#: ΔX = Δt Σ b_i k_i / 6
+_RK4_C = (0.0, 0.5, 0.5, 1.0)
+_RK4_B = (1.0, 2.0, 2.0, 1.0)
 
 
 def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rolled=False):
     """:func:`rk4_step` on a flat state vector (:func:`_flat`): the stages are combined as
     one vector; the equations of motion see a :class:`State`.
 
-    ``rolled`` (static): stages 2-4 as a ``fori_loop`` over one traced stage instead of
-    three traced copies: the same sums in the same order (the same numbers to round-off:
-    the compiler may contract them differently), a program about half the size, so tracing
-    takes half as long and XLA's compile about a quarter less; for one trajectory it runs as
-    fast, for a ``vmap`` batch 5-15% slower, so ``propagate`` rolls and ``propagate_batch``
-    does not (docs/speed.md, fifth round).
+    ``rolled`` (static): the four stages as a ``fori_loop`` over one traced stage instead
+    of four traced copies (the frozen scheme asks the oracle in a ``lax.cond`` on the stage
+    index, taken at the first stage only; the index is never batched, so under ``vmap`` it
+    stays a branch): the same sums in the same order, so the same numbers to round-off (the
+    compiler may contract them differently), a program a third the size to trace and
+    compile; for one trajectory it runs as fast, for a ``vmap`` batch 5-15% slower (it
+    keeps XLA from fusing across stages), so ``propagate`` rolls and ``propagate_batch``
+    does not (docs/speed.md, fifth and sixth rounds).
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
@@ -158,10 +163,14 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
         # would silently get the same answer, i.e. a frozen step under another name
         raise ValueError("scheme='standard' needs an oracle that can be asked at every RK4 "
                          "stage; this oracle is stateful (stateless = False): use 'frozen'")
+    hold_loads = scheme == "frozen" and freeze == "loads"
+    if rolled:
+        return _rk4_rolled(model, y, t, dt, scheme=scheme, step=step, hold_loads=hold_loads,
+                           extra_B=extra_B)
     x = _unflat(y)
     res1, ad1 = aero_coefficients(model, x, t, step, dt)
     C_held, held_B = res1.C, extra_B
-    if scheme == "frozen" and freeze == "loads":
+    if hold_loads:
         F1, M1 = loads_B(res1.C, ad1.fc.Q, model.vehicle.S_m2, model.vehicle.L_axes_m)
         C_held = jnp.zeros_like(res1.C)
         held_B = (F1, M1) if extra_B is None else (F1 + extra_B[0], M1 + extra_B[1])
@@ -174,21 +183,57 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
         return _flat(state_derivative(model, xs, ts, res.C, ad, extra_B=extra_B)[0])
 
     k1 = _flat(state_derivative(model, x, t, res1.C, ad1, extra_B=extra_B)[0])
-    if rolled:
-        c, b = jnp.asarray(_RK4_C), jnp.asarray(_RK4_B)
-
-        def stage(i, carry):  # k_{i+2} from k_{i+1}; the sum k1 + 2 k2 + 2 k3 + k4 in order
-            k, acc = carry
-            k = f(y + c[i] * dt * k, t + c[i] * dt)
-            return k, acc + b[i] * k
-
-        _, acc = jax.lax.fori_loop(0, 3, stage, (k1, k1))
-        return _renormalize(y + dt * (acc / 6.0)), res1
     k2 = f(y + 0.5 * dt * k1, t + 0.5 * dt)
     k3 = f(y + 0.5 * dt * k2, t + 0.5 * dt)
     k4 = f(y + dt * k3, t + dt)  # erratum: the paper prints k1 here
     incr = (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
     return _renormalize(y + dt * incr), res1
+
+
+def _rk4_rolled(model, y, t, dt, *, scheme, step, hold_loads, extra_B):
+    """The four stages of :func:`_rk4_flat` as one loop (its ``rolled``).
+
+    Stage i evaluates ``X_i = X_n + c_i Δt k_{i-1}`` (``k_0 = 0``, so ``X_1 = X_n``) and
+    adds ``b_i k_i`` to a sum that starts at zero: ``0 + k1 + 2 k2 + 2 k3 + k4``, the
+    written-out sum. The frozen scheme's oracle answer (and, holding loads, the load it
+    gives at ``X_n``) is taken at stage 1 and carried; the standard scheme asks at every
+    stage and keeps the first answer to return.
+    """
+    c, b = jnp.asarray(_RK4_C), jnp.asarray(_RK4_B)
+    veh = model.vehicle
+    zero3 = jnp.zeros(3)
+    extra = (zero3, zero3) if extra_B is None else extra_B
+
+    def ask(xs, ts, ad):
+        return aero_coefficients(model, xs, ts, step, dt, ad=ad)[0]
+
+    def stage(i, carry):
+        k, acc, res, held = carry
+        ts = t + c[i] * dt
+        xs = _unflat(y + c[i] * dt * k)
+        ad = air_data(model, xs, ts, model.rates)
+        first = i == 0
+        if scheme == "standard":
+            now = ask(xs, ts, ad)
+            res = jax.tree.map(lambda a, r: jnp.where(first, a, r), now, res)
+            C, E = now.C, extra_B
+        else:  # frozen: the oracle once, at X_n (a branch, not a select, even under vmap)
+            res = jax.lax.cond(first, lambda: ask(xs, ts, ad), lambda: res)
+            C, E = res.C, extra_B
+            if hold_loads:  # stage 1 forms the load at X_n; stages 2-4 hold it
+                F1, M1 = loads_B(res.C, ad.fc.Q, veh.S_m2, veh.L_axes_m)
+                held = jax.tree.map(lambda a, h: jnp.where(first, a, h),
+                                    (F1 + extra[0], M1 + extra[1]), held)
+                C = jnp.where(first, res.C, 0.0)
+                E = jax.tree.map(lambda e, h: jnp.where(first, e, h), extra, held)
+        k = _flat(state_derivative(model, xs, ts, C, ad, extra_B=E)[0])
+        return k, acc + b[i] * k, res, held
+
+    res0 = AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32))
+    zero = _batched_like(y[0], jnp.zeros_like(y))
+    _, acc, res1, _ = jax.lax.fori_loop(0, 4, stage, (zero, zero, _batched_like(y[0], res0),
+                                                      _batched_like(y[0], (zero3, zero3))))
+    return _renormalize(y + dt * (acc / 6.0)), res1
 
 
 @pytree_dataclass
@@ -369,8 +414,8 @@ def _scan_keep_first(step, carry, n, y0):
 
 
 @functools.partial(
-    jax.jit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress",
-                              "freeze", "mass_structure", "rolled_stages")
+    ScalarJit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress",
+                                "freeze", "mass_structure", "rolled_stages")
 )
 def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, scheme,
                ground_stop, progress, freeze="coefficients", mass_structure="general",
@@ -562,7 +607,7 @@ def propagate(
             vehicle's :meth:`~sixdof_jax.core.vehicle.Vehicle.mass_structure` read from
             concrete values by a caller that traces this function; by default it is read
             here, ``"general"`` when the vehicle is traced.
-        _rolled_stages: internal: RK4 stages 2-4 as a loop (default; a smaller program,
+        _rolled_stages: internal: the four RK4 stages as a loop (default; a smaller program,
             the same numbers) or written out (``propagate_batch``: faster under ``vmap``);
             see ``_rk4_flat``.
 

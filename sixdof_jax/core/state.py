@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from sixdof_jax import _exported
+from sixdof_jax._xla_flags import ScalarJit
 from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax.env.planet import Planet, R_EI, R_VE, ecef_to_geodetic, geodetic_to_ecef, omega_IE_I
 from sixdof_jax.core.rotations import (
@@ -132,7 +133,7 @@ def initial_state(
 
 # one compiled program: run eagerly (a case being loaded), the frame chain below is some forty
 # small operations, each a compile, or a load from the persistent cache, of its own
-@functools.partial(jax.jit, static_argnames=("rates", "attitude"))
+@functools.partial(ScalarJit, static_argnames=("rates", "attitude"))
 def _initial_state(planet, lat, lon, alt, v_NED, euler, omega_B, t0, north, east, *, rates,
                    attitude) -> State:
     if planet.is_flat:

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax import _exported
+from sixdof_jax._xla_flags import SCALAR_PROGRAM_OPTIONS
 from sixdof_jax.aero.base import loads_B
 from sixdof_jax.aero.models import NoAero
 from sixdof_jax.env.airdata import air_data
@@ -114,8 +115,9 @@ def _sample(model, x, t, C):
 
 # LLVM -O0: the table runs once over a few hundred samples, so machine-code quality is
 # irrelevant and the compile (a second one after propagate's, on a cold cache) takes about
-# half as long; results are the same (HLO optimizations and float semantics are unchanged)
-_TABLE_OPTIONS = {"xla_backend_optimization_level": 0}
+# half as long; results are the same (HLO optimizations and float semantics are unchanged);
+# and the older fusion emitters (SCALAR_PROGRAM_OPTIONS: why)
+_TABLE_OPTIONS = {"xla_backend_optimization_level": 0, **SCALAR_PROGRAM_OPTIONS}
 
 
 @functools.partial(jax.jit, compiler_options=_TABLE_OPTIONS)

@@ -250,25 +250,30 @@ def test_vmap_over_states_and_parameters_equals_a_loop():
                                    rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("with_extra", [False, True])
 @pytest.mark.parametrize("scheme,freeze", [("frozen", "coefficients"), ("frozen", "loads"),
                                            ("standard", "coefficients")])
-def test_rolled_and_written_out_stages_take_the_same_step(scheme, freeze):
-    # propagate runs RK4 stages 2-4 as a loop (a smaller program), propagate_batch writes
-    # them out; both are the classical stage sums, so one step agrees to round-off
+def test_rolled_and_written_out_stages_take_the_same_step(scheme, freeze, with_extra):
+    # propagate runs the four RK4 stages as a loop (a smaller program), propagate_batch
+    # writes them out; both are the classical stage sums, so one step agrees to round-off,
+    # with and without a held extra load (jets), and both return the aero at X_n
     from sixdof_jax.core.integrate import _flat, _rk4_flat
 
     model = flat_model(LinearPitchYaw(**AERO))
     rng = np.random.default_rng(11)
+    extra = (jnp.array([30.0, -20.0, 10.0]), jnp.array([1.0, 2.0, -3.0])) if with_extra else None
     step = jax.jit(lambda y, rolled: _rk4_flat(model, y, 0.3, 1e-3, scheme=scheme, step=0,
-                                               freeze=freeze, rolled=rolled)[0],
+                                               freeze=freeze, extra_B=extra, rolled=rolled),
                    static_argnums=1)
     for _ in range(5):
         q = rng.normal(size=4)
         y = jnp.asarray(np.concatenate([rng.normal(0, 100, 3), [600.0, 0, 0] + rng.normal(0, 20, 3),
                                         q / np.linalg.norm(q), rng.normal(0, 3, 3)]))
-        a, b = np.asarray(step(y, True)), np.asarray(step(y, False))
-        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-12)
-        assert not np.array_equal(a, np.asarray(y))  # it did step
+        (a, res_a), (b, res_b) = step(y, True), step(y, False)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-14, atol=1e-12)
+        assert not np.array_equal(np.asarray(a), np.asarray(y))  # it did step
+        np.testing.assert_allclose(np.asarray(res_a.C), np.asarray(res_b.C), rtol=1e-14)
+        assert np.any(np.asarray(res_a.C) != 0.0)
 
 
 def _fd(f, x, h):

@@ -1,4 +1,5 @@
-"""The XLA:CPU small-loop option set at import (sixdof_jax._xla_flags)."""
+"""The XLA:CPU small-loop option set at import, and the one-trajectory programs' compiler
+options (sixdof_jax._xla_flags)."""
 
 from __future__ import annotations
 
@@ -80,3 +81,46 @@ def test_the_step_loop_is_one_function_and_the_results_do_not_change():
     on, off = _child(str(xf.DEFAULT_BYTES)), _child("off")
     assert on["hoisted"] and not off["hoisted"]
     np.testing.assert_allclose(on["x"], off["x"], rtol=1e-13, atol=1e-12)
+
+
+def test_concrete_calls_compile_with_the_scalar_options_traced_calls_with_the_defaults():
+    """ScalarJit: a call on concrete arrays goes to the jit with SCALAR_PROGRAM_OPTIONS; a
+    call under a trace (vmap: possibly a batch; an outer jit, where JAX refuses a nested
+    jit's compiler options) to XLA's defaults; the numbers agree to round-off."""
+    import jax
+    import jax.numpy as jnp
+
+    f = xf.ScalarJit(lambda x, *, k: jnp.sin(x) * k + jnp.sqrt(x), static_argnames=("k",))
+    assert f.compiler_options == xf.SCALAR_PROGRAM_OPTIONS
+    a = f(jnp.asarray(0.7), k=2.0)
+    assert (f._concrete._cache_size(), f._traced._cache_size()) == (1, 0)
+    with pytest.raises(ValueError, match="compiler_options"):  # what the dispatch avoids
+        jax.jit(lambda x: f._concrete(x, k=2.0))(0.7)
+    b = jax.vmap(lambda x: f(x, k=2.0))(jnp.asarray([0.7, 0.2]))
+    c = jax.jit(lambda x: f(x, k=2.0))(0.2)
+    np.testing.assert_allclose(float(b[0]), float(a), rtol=1e-15)
+    np.testing.assert_allclose(float(b[1]), np.sin(0.2) * 2.0 + np.sqrt(0.2), rtol=1e-15)
+    np.testing.assert_allclose(float(c), float(b[1]), rtol=1e-15)
+
+
+def test_the_propagator_uses_the_scalar_options_for_one_trajectory_only():
+    import jax
+    import jax.numpy as jnp
+
+    from sixdof_jax import aero
+    from sixdof_jax.core import integrate
+    from sixdof_jax.core.state import State
+    from tests.helpers import flat_model
+
+    model = flat_model(aero.NoAero())
+    x0 = State(r_I=jnp.array([0.0, 0.0, -100.0]), v_B=jnp.array([50.0, 0.0, 0.0]),
+               att=jnp.array([1.0, 0.0, 0.0, 0.0]), omega_B=jnp.zeros(3))
+    fn = integrate._propagate
+    n0 = fn._concrete._cache_size()
+    one = integrate.propagate(model, x0, dt=0.01, n_steps=7, stop_alt_m=None)
+    assert fn._concrete._cache_size() == n0 + 1
+    xs = jax.tree.map(lambda v: jnp.stack([v, v]), x0)
+    two = jax.vmap(lambda x: integrate.propagate(model, x, dt=0.01, n_steps=7,
+                                                 stop_alt_m=None))(xs)
+    np.testing.assert_allclose(np.asarray(two.x_end.r_I[1]), np.asarray(one.x_end.r_I),
+                               rtol=1e-14)
