@@ -105,15 +105,16 @@ def configure(environ=os.environ) -> bool:
 #: emit the same code at about twice the compile time of the older emitters. With these
 #: options a cold ``propagate`` of NESC case 6 compiles about 1.5x faster and runs as fast
 #: (docs/speed.md, sixth round). Batched programs (``propagate_batch``, a ``propagate`` under
-#: ``vmap`` or an outer ``jit``) keep XLA's defaults. Other backends ignore the option.
+#: ``vmap`` or an outer ``jit``) and other backends keep XLA's defaults.
 SCALAR_PROGRAM_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
 class ScalarJit:
     """``fun`` jitted twice: with :data:`SCALAR_PROGRAM_OPTIONS` for a call whose positional
-    arguments are all concrete arrays (one trajectory, from Python), with XLA's defaults
-    otherwise (under ``vmap``, an outer ``jit`` or ``grad``: possibly a batch). Keyword
-    arguments are the static ones; ``jit_kwargs`` go to both ``jax.jit`` calls.
+    arguments are all concrete arrays (one trajectory, from Python) on the CPU backend, with
+    XLA's defaults otherwise (under ``vmap``, an outer ``jit`` or ``grad``: possibly a batch;
+    a GPU). Keyword arguments are the static ones; ``jit_kwargs`` go to both ``jax.jit``
+    calls.
 
     ``__wrapped__`` is ``fun`` and ``compiler_options`` the concrete call's options (what
     :func:`sixdof_jax._exported.call` compiles a kept program with).
@@ -132,5 +133,6 @@ class ScalarJit:
 
         from sixdof_jax._checks import is_concrete
 
-        concrete = all(is_concrete(x) for x in jax.tree.leaves(args))
-        return (self._concrete if concrete else self._traced)(*args, **static)
+        scalar = (all(is_concrete(x) for x in jax.tree.leaves(args))
+                  and jax.default_backend() == "cpu")  # the options are XLA:CPU's
+        return (self._concrete if scalar else self._traced)(*args, **static)

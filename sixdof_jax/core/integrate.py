@@ -149,8 +149,8 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
     of four traced copies (the frozen scheme asks the oracle in a ``lax.cond`` on the stage
     index, taken at the first stage only; the index is never batched, so under ``vmap`` it
     stays a branch): the same sums in the same order, so the same numbers to round-off (the
-    compiler may contract them differently), a program a third the size to trace and
-    compile; for one trajectory it runs as fast, for a ``vmap`` batch 5-15% slower (it
+    compiler may contract them differently), and one traced copy of the stage to trace and
+    compile instead of four; for one trajectory it runs as fast, for a ``vmap`` batch 5-15% slower (it
     keeps XLA from fusing across stages), so ``propagate`` rolls and ``propagate_batch``
     does not (docs/speed.md, fifth and sixth rounds).
     """

@@ -214,6 +214,22 @@ def _small_start(case):
     return State(r_I=x0.r_I, v_B=x0.v_B, att=x0.att, omega_B=jnp.array([1.0, 2.0, -1.0]))
 
 
+def test_frozen_oracle_is_asked_once_per_step_and_member_under_vmap(anf_case):
+    # the rolled RK4 asks the frozen oracle in a branch on the stage index, which vmap
+    # must keep a branch (a select would ask at all four stages)
+    n, members = 7, 3
+    oracle = CountingOracle()
+    x0 = _small_start(anf_case)
+    xs = State(r_I=jnp.stack([x0.r_I] * members), v_B=jnp.stack([x0.v_B] * members),
+               att=jnp.stack([x0.att] * members),
+               omega_B=x0.omega_B * jnp.array([[1.0], [0.5], [-1.0]]))
+    model = _with_aero(anf_case, Callback(oracle, vmap_method="sequential"))
+    tr = jax.vmap(lambda x: _run(model, x, anf_case, n_steps=n, scheme="frozen"))(xs)
+    jax.block_until_ready(tr)
+    assert oracle.n_calls == members * (n + 1), oracle.n_calls
+    assert sorted(oracle.steps) == sorted(list(range(n + 1)) * members)
+
+
 @pytest.mark.parametrize("scheme, calls_per_step", [("frozen", 1), ("standard", 4)])
 def test_oracle_calls_per_step(anf_case, scheme, calls_per_step):
     n = 7
