@@ -103,7 +103,7 @@ def configure(environ=os.environ) -> bool:
 #: arguments, a case's initial state, the outputs table. XLA:CPU's newer (MLIR) fusion
 #: emitters pay off in the loops over a batch, where they vectorize; on scalar kernels they
 #: emit the same code at about twice the compile time of the older emitters. With these
-#: options a cold ``propagate`` of NESC case 6 compiles about 1.5x faster and runs as fast
+#: options a cold ``propagate`` of NESC case 6 compiles 1.3-1.5x faster and runs as fast
 #: (docs/speed.md, sixth round). Batched programs (``propagate_batch``, a ``propagate`` under
 #: ``vmap`` or an outer ``jit``) and other backends keep XLA's defaults.
 SCALAR_PROGRAM_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
@@ -116,7 +116,7 @@ class ScalarJit:
     a GPU). Keyword arguments are the static ones; ``jit_kwargs`` go to both ``jax.jit``
     calls.
 
-    ``__wrapped__`` is ``fun`` and ``compiler_options`` the concrete call's options (what
+    ``__wrapped__`` is ``fun`` and :attr:`compiler_options` a concrete call's options (what
     :func:`sixdof_jax._exported.call` compiles a kept program with).
     """
 
@@ -124,15 +124,22 @@ class ScalarJit:
         import jax
 
         functools.update_wrapper(self, fun)
-        self.compiler_options = dict(SCALAR_PROGRAM_OPTIONS)
         self._traced = jax.jit(fun, **jit_kwargs)
-        self._concrete = jax.jit(fun, compiler_options=self.compiler_options, **jit_kwargs)
+        self._concrete = jax.jit(fun, compiler_options=dict(SCALAR_PROGRAM_OPTIONS),
+                                 **jit_kwargs)
+
+    @property
+    def compiler_options(self) -> dict | None:
+        """:data:`SCALAR_PROGRAM_OPTIONS` on the CPU backend (they are XLA:CPU's), else None."""
+        import jax
+
+        return dict(SCALAR_PROGRAM_OPTIONS) if jax.default_backend() == "cpu" else None
 
     def __call__(self, *args, **static):
         import jax
 
         from sixdof_jax._checks import is_concrete
 
-        scalar = (all(is_concrete(x) for x in jax.tree.leaves(args))
-                  and jax.default_backend() == "cpu")  # the options are XLA:CPU's
+        scalar = (jax.default_backend() == "cpu"
+                  and all(is_concrete(x) for x in jax.tree.leaves(args)))
         return (self._concrete if scalar else self._traced)(*args, **static)
