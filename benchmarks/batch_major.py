@@ -92,7 +92,7 @@ def _finish(model, carry, dt, stop_alt_m, ground_stop):
     x_event = x_end
     if ground_stop:
         is_hit = status == GROUND_IMPACT
-        t_imp, x_imp = _impact_state(model, x_end, t_end, x_hit,
+        t_imp, x_imp = _impact_state(model.planet, x_end, t_end, x_hit,
                                      jnp.where(is_hit, t_event, t_end), stop_alt_m)
         t_event = jnp.where(is_hit, t_imp, t_event)
         x_event = jax.tree.map(lambda a, b: jnp.where(is_hit, b, a), x_end, x_imp)

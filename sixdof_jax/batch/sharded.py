@@ -14,6 +14,7 @@ use several cores start Python with, e.g.::
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -21,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from sixdof_jax.core.integrate import Trajectory, check_settings, propagate
+from sixdof_jax.core.integrate import Trajectory, check_settings, propagate, refine_impact
 from sixdof_jax.env.planet import check_flat_rotation
 
 __all__ = ["propagate_batch"]
@@ -150,10 +151,33 @@ def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
     static = dict(static_items)
 
     def run(m, x, dyn):
-        return propagate(m, x, **static, **dyn)
+        return propagate(m, x, **static, **dyn, _defer_impact=True)
 
     # per-leaf axes as pytrees: vmap reads None leaves of an in_axes tree as "broadcast"
-    batched = jax.vmap(run, in_axes=(m_def.unflatten(m_axes), x_def.unflatten(x_axes), None))
+    vmapped = jax.vmap(run, in_axes=(m_def.unflatten(m_axes), x_def.unflatten(x_axes), None))
+
+    def batched(m, x, dyn):
+        traj, x_hit = vmapped(m, x, dyn)
+        level = dyn.get("stop_alt_m", 0.0)
+        if level is None:  # no ground stop
+            return traj
+        # the ground crossing, member by member (integrate.refine_impact: why); a dispersed
+        # planet goes with each member
+        paths = [path for path, _ in jax.tree_util.tree_flatten_with_path(m)[0]]
+        planet_axes = [a for path, a in zip(paths, m_axes)
+                       if getattr(path[0], "name", None) == "planet"]
+        p_axes = 0 if any(a == 0 for a in planet_axes) else None
+
+        def one(planet, xe, te, xh, tev, st):
+            return refine_impact(planet, xe, te, xh, tev, st, level)
+
+        ends = (traj.x_end, traj.t_end, x_hit, traj.t_event, traj.status)
+        if p_axes is None:
+            t_ev, x_ev = jax.lax.map(lambda a: one(m.planet, *a), ends)
+        else:
+            planets = _member_planets(m.planet, planet_axes, traj.t_end.shape[0])
+            t_ev, x_ev = jax.lax.map(lambda a: one(*a), (planets, *ends))
+        return dataclasses.replace(traj, t_event=t_ev, x_event=x_ev)
     if len(devices) == 1:
         return jax.jit(batched)
     mesh = Mesh(np.array(devices), ("batch",))
@@ -169,3 +193,10 @@ def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
                              out_specs=PartitionSpec("batch"), check_vma=False)(m, x, dyn)
 
     return jax.jit(split)
+
+
+def _member_planets(planet, axes, n):
+    """The planet of every member: its batched leaves as they are, the others broadcast."""
+    leaves, tree = jax.tree.flatten(planet)
+    return tree.unflatten([v if a == 0 else jnp.broadcast_to(v, (n, *jnp.shape(v)))
+                           for v, a in zip(leaves, axes)])

@@ -296,10 +296,9 @@ def _altitude(model, x, t):
     return ecef_to_geodetic_sc(model.planet, matvec(R_EI(model.planet, t), x.r_I)).h
 
 
-def _alt_rate(model, x, t):
+def _alt_rate(planet, x, t):
     """Geodetic altitude [m] and its rate [m/s]: minus the local-down component of the
     Earth-relative velocity (paper eq. 24), ``ḣ = -(R_VE v_rel_E)_D``."""
-    planet = model.planet
     R = R_EI(planet, t)
     r_E = R @ x.r_I
     g = ecef_to_geodetic_sc(planet, r_E)
@@ -348,7 +347,7 @@ def _crossing(h, a0, ad0, a1, ad1, level):
     return jnp.where(a0 <= level, 0.0, jnp.clip(s, 0.0, 1.0))
 
 
-def _impact_state(model, xa, ta, xb, tb, level):
+def _impact_state(planet, xa, ta, xb, tb, level):
     """The state where the impact step ``(xa, ta) -> (xb, tb)`` crosses ``level``.
 
     Returns ``(t_impact, x_impact)``: the crossing of the cubic Hermite of the altitude
@@ -358,8 +357,8 @@ def _impact_state(model, xa, ta, xb, tb, level):
     """
     h = tb - ta
     hs = jnp.where(h > 0, h, 1.0)
-    a0, ad0, v0 = _alt_rate(model, xa, ta)
-    a1, ad1, v1 = _alt_rate(model, xb, tb)
+    a0, ad0, v0 = _alt_rate(planet, xa, ta)
+    a1, ad1, v1 = _alt_rate(planet, xb, tb)
     s = jnp.where(h > 0, _crossing(hs, a0, ad0, a1, ad1, level), 0.0)
     r, v_I = _hermite(s, hs, xa.r_I, v0, xb.r_I, v1)
     if xa.uses_quaternion:
@@ -415,11 +414,11 @@ def _scan_keep_first(step, carry, n, y0):
 
 @functools.partial(
     ScalarJit, static_argnames=("n_steps", "save_every", "scheme", "ground_stop", "progress",
-                                "freeze", "mass_structure", "rolled_stages")
+                                "freeze", "mass_structure", "rolled_stages", "defer_impact")
 )
 def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, scheme,
                ground_stop, progress, freeze="coefficients", mass_structure="general",
-               rolled_stages=False):
+               rolled_stages=False, defer_impact=False):
     # zero mass-flow terms and a diagonal inertia, known from concrete values before jit, are
     # not formed at every stage (Vehicle.specialized; the same values to round-off)
     model = dataclasses.replace(model, vehicle=model.vehicle.specialized(mass_structure))
@@ -498,19 +497,15 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
     y_end, t_end, n_acc, done, status, t_event, n_oor, _, y_hit = carry
     x_end, x_hit = _unflat(y_end), _unflat(y_hit)
     x_event = x_end
-    if ground_stop:
-        # ground impact: refine the crossing on the last step (t_event holds its end time)
-        is_hit = status == GROUND_IMPACT
-        t_imp, x_imp = _impact_state(model, x_end, t_end, x_hit,
-                                     jnp.where(is_hit, t_event, t_end), stop_alt_m)
-        t_event = jnp.where(is_hit, t_imp, t_event)
-        x_event = jax.tree.map(lambda a, b: jnp.where(is_hit, b, a), x_end, x_imp)
+    if ground_stop and not defer_impact:
+        t_event, x_event = refine_impact(model.planet, x_end, t_end, x_hit, t_event, status,
+                                         stop_alt_m)
     # coefficients at the final state: one more oracle call, for step n_acc (a CFD oracle
     # advances its flow once more, to t_end, to answer it)
     res_end, _ = aero_coefficients(model, x_end, t_end, n_acc, dt)
     t_event = jnp.where(done, t_event, t_end)
     cat = lambda a, b: jnp.concatenate([a, b[None]])  # noqa: E731
-    return Trajectory(
+    traj = Trajectory(
         t=cat(ts, t_end),
         x=jax.tree.map(cat, xs, x_end),
         C=cat(Cs, res_end.C),
@@ -524,6 +519,24 @@ def _propagate(model, x0, dt, t0, t_final, stop_alt_m, *, n_steps, save_every, s
         n_out_of_range=n_oor,
         x_event=x_event,
     )
+    return (traj, x_hit) if defer_impact else traj
+
+
+def refine_impact(planet, x_end, t_end, x_hit, t_event, status, level):
+    """``(t_event, x_event)`` of a run, the ground crossing refined on the impact step.
+
+    For a run that ended at ground impact (``status``), ``t_event`` on entry is the end of
+    the impact step, ``x_end`` its start and ``x_hit`` the rejected state past the ground;
+    otherwise ``t_event`` and ``x_end`` are returned unchanged. ``propagate`` calls it once
+    at the end; ``propagate_batch`` maps it over the members one at a time (``lax.map``):
+    run once per trajectory, it need not be vectorized, and its batched form took more than
+    a third of a batch's compile (docs/speed.md, sixth round).
+    """
+    is_hit = status == GROUND_IMPACT
+    t_imp, x_imp = _impact_state(planet, x_end, t_end, x_hit,
+                                 jnp.where(is_hit, t_event, t_end), level)
+    return (jnp.where(is_hit, t_imp, t_event),
+            jax.tree.map(lambda a, b: jnp.where(is_hit, b, a), x_end, x_imp))
 
 
 def _trajectory_like(x0: State) -> Trajectory:
@@ -581,6 +594,7 @@ def propagate(
     freeze: str = "coefficients",
     _mass_structure: str | None = None,
     _rolled_stages: bool = True,
+    _defer_impact: bool = False,
 ) -> Trajectory:
     """Propagate one vehicle with fixed-step RK4 inside ``jit``.
 
@@ -610,6 +624,8 @@ def propagate(
         _rolled_stages: internal: the four RK4 stages as a loop (default; a smaller program,
             the same numbers) or written out (``propagate_batch``: faster under ``vmap``);
             see ``_rk4_flat``.
+        _defer_impact: internal (``propagate_batch``): return ``(trajectory, x_hit)`` with
+            the ground crossing not yet refined, for :func:`refine_impact`.
 
     Returns:
         A :class:`Trajectory`.
@@ -639,8 +655,9 @@ def propagate(
             (model, x0, dt, t0, t_final, stop_alt_m if ground_stop else 0.0),
             dict(n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
                  ground_stop=ground_stop, progress=progress, freeze=freeze,
-                 mass_structure=_mass_structure, rolled_stages=bool(_rolled_stages)),
-            out_like=_trajectory_like(x0))
+                 mass_structure=_mass_structure, rolled_stages=bool(_rolled_stages),
+                 defer_impact=bool(_defer_impact)),
+            out_like=(_trajectory_like(x0), x0) if _defer_impact else _trajectory_like(x0))
         if progress:
             jax.block_until_ready(traj)
     finally:

@@ -117,3 +117,48 @@ def test_split_over_two_host_devices_matches_one_device():
                          timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().endswith("ok")
+
+
+@pytest.mark.parametrize("disperse_planet", [False, True])
+def test_batch_ground_impacts_equal_single_runs(disperse_planet):
+    # propagate_batch refines each member's ground crossing one member at a time
+    # (integrate.refine_impact under lax.map); the impact time and state must be those of
+    # the single runs, on a rotating ellipsoid, with the planet shared or dispersed
+    import dataclasses
+
+    from sixdof_jax.core.state import initial_state
+    from sixdof_jax.env.atmosphere import Atmosphere
+    from sixdof_jax.env.planet import Planet
+    from sixdof_jax.env.wind import NoWind
+
+    vehicle, rates = flat_model(aero.NoAero()).vehicle, flat_model(aero.NoAero()).rates
+    planet = Planet.wgs84()
+    alts, cds = [150.0, 220.0, 400.0], [0.2, 0.3, 0.4]
+    omegas = [7.0e-5, 7.292115e-5, 7.6e-5] if disperse_planet else [planet.omega_rad_s] * 3
+    planets = [dataclasses.replace(planet, omega_rad_s=w) for w in omegas]
+    x0s = [initial_state(p, lat=0.3, lon=-1.0, alt=h, v_NED=[40.0, -10.0, 20.0],
+                         euler=[0.0, 0.1, 0.2], omega_B=[0.0, 0.2, 0.1])
+           for p, h in zip(planets, alts)]
+    kw = dict(dt=0.05, n_steps=200, save_every=10)
+
+    def model(p, cd):
+        return Model(vehicle=vehicle, planet=p, atmosphere=Atmosphere.us76(), wind=NoWind(),
+                     aero=aero.DragCoefficient(C_D=jnp.asarray(cd)), rates=rates)
+
+    stack = lambda *a: jnp.stack([jnp.asarray(v) for v in a])  # noqa: E731
+    p_batch = jax.tree.map(stack, *planets) if disperse_planet else planet
+    models = dataclasses.replace(model(p_batch, 0.0), aero=aero.DragCoefficient(C_D=stack(*cds)))
+    axes = Model(vehicle=None, planet=jax.tree.map(lambda _: 0, planet) if disperse_planet
+                 else None, atmosphere=None, wind=None, aero=aero.DragCoefficient(C_D=0),
+                 rates=rates)
+    tr = propagate_batch(models, jax.tree.map(stack, *x0s), model_axes=axes, **kw)
+    for i in range(3):
+        one = propagate(model(planets[i], cds[i]), x0s[i], **kw)
+        assert one.event == "ground_impact" and int(tr.status[i]) == int(one.status)
+        # the batch writes the RK4 stages out, the single run rolls them: round-off apart,
+        # grown over 150 tumbling steps to ~1e-10 under the tests' LLVM -O0 (conftest); an
+        # unrefined or misplaced crossing is off by up to a step, ~1e-3 s and metres
+        np.testing.assert_allclose(float(tr.t_event[i]), float(one.t_event), rtol=1e-10)
+        for a, b in zip(jax.tree.leaves(tr.x_event), jax.tree.leaves(one.x_event)):
+            np.testing.assert_allclose(np.asarray(a[i]), np.asarray(b), rtol=1e-8, atol=1e-8)
+    assert len({float(t) for t in tr.t_event}) == 3  # the members differ
