@@ -154,7 +154,9 @@ def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
         return propagate(m, x, **static, **dyn, _defer_impact=True)
 
     # per-leaf axes as pytrees: vmap reads None leaves of an in_axes tree as "broadcast"
-    vmapped = jax.vmap(run, in_axes=(m_def.unflatten(m_axes), x_def.unflatten(x_axes), None))
+    m_axes_tree = m_def.unflatten(m_axes)
+    vmapped = jax.vmap(run, in_axes=(m_axes_tree, x_def.unflatten(x_axes), None))
+    planet_axes = jax.tree.leaves(m_axes_tree.planet, is_leaf=lambda a: a is None)
 
     def batched(m, x, dyn):
         traj, x_hit = vmapped(m, x, dyn)
@@ -163,20 +165,12 @@ def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
             return traj
         # the ground crossing, member by member (integrate.refine_impact: why); a dispersed
         # planet goes with each member
-        paths = [path for path, _ in jax.tree_util.tree_flatten_with_path(m)[0]]
-        planet_axes = [a for path, a in zip(paths, m_axes)
-                       if getattr(path[0], "name", None) == "planet"]
-        p_axes = 0 if any(a == 0 for a in planet_axes) else None
-
-        def one(planet, xe, te, xh, tev, st):
-            return refine_impact(planet, xe, te, xh, tev, st, level)
-
         ends = (traj.x_end, traj.t_end, x_hit, traj.t_event, traj.status)
-        if p_axes is None:
-            t_ev, x_ev = jax.lax.map(lambda a: one(m.planet, *a), ends)
+        if all(a is None for a in planet_axes):
+            t_ev, x_ev = jax.lax.map(lambda e: refine_impact(m.planet, *e, level), ends)
         else:
             planets = _member_planets(m.planet, planet_axes, traj.t_end.shape[0])
-            t_ev, x_ev = jax.lax.map(lambda a: one(*a), (planets, *ends))
+            t_ev, x_ev = jax.lax.map(lambda e: refine_impact(*e, level), (planets, *ends))
         return dataclasses.replace(traj, t_event=t_ev, x_event=x_ev)
     if len(devices) == 1:
         return jax.jit(batched)
