@@ -150,9 +150,9 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
     index, taken at the first stage only; the index is never batched, so under ``vmap`` it
     stays a branch): the same sums in the same order, so the same numbers to round-off (the
     compiler may contract them differently), and one traced copy of the stage to trace and
-    compile instead of four; for one trajectory it runs as fast, for a ``vmap`` batch 5-15% slower (it
-    keeps XLA from fusing across stages), so ``propagate`` rolls and ``propagate_batch``
-    does not (docs/speed.md, fifth and sixth rounds).
+    compile instead of four; for one trajectory it runs as fast, for a ``vmap`` batch 5-15%
+    slower (it keeps XLA from fusing across stages), so ``propagate`` rolls and
+    ``propagate_batch`` does not (docs/speed.md, fifth and sixth rounds).
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme={scheme!r} is not one of {SCHEMES}")
@@ -171,9 +171,8 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
     res1, ad1 = aero_coefficients(model, x, t, step, dt)
     C_held, held_B = res1.C, extra_B
     if hold_loads:
-        F1, M1 = loads_B(res1.C, ad1.fc.Q, model.vehicle.S_m2, model.vehicle.L_axes_m)
         C_held = jnp.zeros_like(res1.C)
-        held_B = (F1, M1) if extra_B is None else (F1 + extra_B[0], M1 + extra_B[1])
+        held_B = _held_load(model.vehicle, res1.C, ad1.fc.Q, extra_B)
 
     def f(ys, ts):
         xs = _unflat(ys)
@@ -190,6 +189,13 @@ def _rk4_flat(model, y: tuple, t, dt, *, scheme, step, freeze, extra_B=None, rol
     return _renormalize(y + dt * incr), res1
 
 
+def _held_load(vehicle, C, Q, extra_B):
+    """What a frozen step holding loads applies at every stage: the aero load of the
+    coefficients ``C`` at dynamic pressure ``Q`` (at X_n), plus the extra load if any."""
+    F1, M1 = loads_B(C, Q, vehicle.S_m2, vehicle.L_axes_m)
+    return (F1, M1) if extra_B is None else (F1 + extra_B[0], M1 + extra_B[1])
+
+
 def _rk4_rolled(model, y, t, dt, *, scheme, step, hold_loads, extra_B):
     """The four stages of :func:`_rk4_flat` as one loop (its ``rolled``).
 
@@ -200,7 +206,6 @@ def _rk4_rolled(model, y, t, dt, *, scheme, step, hold_loads, extra_B):
     stage and keeps the first answer to return.
     """
     c, b = jnp.asarray(_RK4_C), jnp.asarray(_RK4_B)
-    veh = model.vehicle
     zero3 = jnp.zeros(3)
     extra = (zero3, zero3) if extra_B is None else extra_B
 
@@ -221,9 +226,8 @@ def _rk4_rolled(model, y, t, dt, *, scheme, step, hold_loads, extra_B):
             res = jax.lax.cond(first, lambda: ask(xs, ts, ad), lambda: res)
             C, E = res.C, extra_B
             if hold_loads:  # stage 1 forms the load at X_n; stages 2-4 hold it
-                F1, M1 = loads_B(res.C, ad.fc.Q, veh.S_m2, veh.L_axes_m)
                 held = jax.tree.map(lambda a, h: jnp.where(first, a, h),
-                                    (F1 + extra[0], M1 + extra[1]), held)
+                                    _held_load(model.vehicle, res.C, ad.fc.Q, extra_B), held)
                 C = jnp.where(first, res.C, 0.0)
                 E = jax.tree.map(lambda e, h: jnp.where(first, e, h), extra, held)
         k = _flat(state_derivative(model, xs, ts, C, ad, extra_B=E)[0])
