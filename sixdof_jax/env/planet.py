@@ -23,7 +23,6 @@ import numpy as np
 
 from sixdof_jax._checks import concrete_or_none, is_concrete
 from sixdof_jax._pytree import pytree_dataclass, static
-from sixdof_jax.core.rotations import safe_norm
 
 __all__ = [
     "Planet",
@@ -191,11 +190,15 @@ class GeodeticSC(NamedTuple):
 
 
 def _unit2(c, s):
-    """``(c, s) / hypot(c, s)``: cosine and sine of ``atan2(s, c)``; ``(1, 0)`` at the origin."""
-    n = safe_norm(jnp.stack([c, s]))
-    ok = n > 0.0
-    n1 = jnp.where(ok, n, 1.0)
-    return jnp.where(ok, c / n1, 1.0), jnp.where(ok, s / n1, 0.0)
+    """``(c/ρ, s/ρ, ρ)`` with ``ρ = hypot(c, s)``: the cosine and sine of ``atan2(s, c)``, and
+    the radius; ``(1, 0, 0)`` at the origin, with zero (not NaN) gradients there.
+
+    One square root and one reciprocal, multiplied in: called seven times per geodetic
+    position, at every RK4 stage, where each operation is traced, compiled and run."""
+    rho2 = c * c + s * s
+    ok = rho2 > 0.0
+    inv = 1.0 / jnp.sqrt(jnp.where(ok, rho2, 1.0))
+    return jnp.where(ok, c * inv, 1.0), jnp.where(ok, s * inv, 0.0), jnp.where(ok, rho2 * inv, 0.0)
 
 
 def ecef_to_geodetic_sc(planet: Planet, r_E, n_iter: int = 2) -> GeodeticSC:
@@ -216,13 +219,12 @@ def ecef_to_geodetic_sc(planet: Planet, r_E, n_iter: int = 2) -> GeodeticSC:
     b = a * (1.0 - f)
     e2 = f * (2.0 - f)
     ep2 = e2 / (1.0 - e2)
-    p = safe_norm(jnp.stack([x, y]))
-    c_lon, s_lon = _unit2(x, y)
-    cb, sb = _unit2((1.0 - f) * p, z)  # parametric latitude β
+    c_lon, s_lon, p = _unit2(x, y)  # p: the distance from the polar axis
+    cb, sb, _ = _unit2((1.0 - f) * p, z)  # parametric latitude β
     c_lat, s_lat = cb, sb
     for _ in range(n_iter):
-        c_lat, s_lat = _unit2(p - e2 * a * cb**3, z + ep2 * b * sb**3)
-        cb, sb = _unit2(c_lat, (1.0 - f) * s_lat)
+        c_lat, s_lat, _ = _unit2(p - e2 * a * cb**3, z + ep2 * b * sb**3)
+        cb, sb, _ = _unit2(c_lat, (1.0 - f) * s_lat)
     # exact for a given latitude, well conditioned at the poles and the equator
     h = p * c_lat + z * s_lat - a * jnp.sqrt(1.0 - e2 * s_lat * s_lat)
     return GeodeticSC(s_lat, c_lat, s_lon, c_lon, h)
