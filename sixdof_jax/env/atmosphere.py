@@ -177,31 +177,33 @@ def geopotential_altitude(h_m, r0_m=R0_M):
     return r0_m * h_m / (r0_m + h_m)
 
 
-def _layer_pressure(p_b, T_b, L, dH, R):
-    """Pressure ``dH`` above a layer base, US76 eqs. (33a) (L != 0) and (33b) (L == 0)."""
+def _layer_log_pressure(T_b, L, dH, R):
+    """``ln(p / p_b)`` at ``dH`` above a layer base, US76 eqs. (33a) (L != 0) and (33b) (L == 0).
+
+    A logarithm, so that the base pressure's exponential and this one are one ``exp`` (and
+    the two branches' two): this runs at every RK4 stage."""
     iso = L == 0.0
     # Double where: the power-law branch is evaluated in isothermal layers too, and its
     # 1/L would put NaN into gradients even though the value is discarded.
     L_safe = jnp.where(iso, 1.0, L)
-    # (33a) as exp(-g0/(R L) log1p(L dH / T_b)); in isothermal layers log1p(0) = 0.
-    p_grad = p_b * jnp.exp(-G0_M_S2 / (R * L_safe) * jnp.log1p(L * dH / T_b))
-    p_iso = p_b * jnp.exp(-G0_M_S2 * dH / (R * T_b))
-    return jnp.where(iso, p_iso, p_grad)
+    # (33a) as -g0/(R L) log1p(L dH / T_b); (33b) as -g0 dH / (R T_b)
+    return jnp.where(iso, -G0_M_S2 * dH / (R * T_b),
+                     -G0_M_S2 / (R * L_safe) * jnp.log1p(L * dH / T_b))
 
 
 def _us76_p_T(h_m, R):
     H = geopotential_altitude(h_m)
     # Base pressures: every layer's ln(p_b/p0) is proportional to 1/R (eqs. 33a, 33b), so
-    # it is tabulated once for the standard R and scaled here: one exp instead of the
-    # seven-layer chain per call, and still exact and differentiable in the leaf R.
+    # it is tabulated once for the standard R and scaled here, and still exact and
+    # differentiable in the leaf R.
     # Layer index: base <= H < next base; below 0 stays in layer 0, above the top in the last.
     # (count_at_or_below: no search loop at every RK4 stage)
     H_bases = jnp.asarray(_H_BASE_M)
     i = count_at_or_below(H_bases[1:], H, jnp)
     H_b, T_b, L = H_bases[i], jnp.asarray(_T_BASE_K)[i], jnp.asarray(_LAPSE_K_M)[i]
-    p_b = P0_US76_PA * jnp.exp(jnp.asarray(_LN_P_BASE_RATIO)[i] * (R_US76_J_KGK / R))
+    ln_p_b = jnp.asarray(_LN_P_BASE_RATIO)[i] * (R_US76_J_KGK / R)  # ln(p_b / p0)
     T = T_b + L * (H - H_b)  # eq. (23)
-    return _layer_pressure(p_b, T_b, L, H - H_b, R), T
+    return P0_US76_PA * jnp.exp(ln_p_b + _layer_log_pressure(T_b, L, H - H_b, R)), T
 
 
 def air_state(atm: Atmosphere, h_m) -> AirState:
