@@ -151,14 +151,16 @@ def gravity_I(planet: Planet, r_I):
     """
     if planet.gravity == "uniform":
         return jnp.array([0.0, 0.0, 1.0]) * planet.g0_m_s2
-    # written out: under vmap a dot over a 3-vector is a reduction loop of its own
+    # written out: under vmap a dot over a 3-vector is a reduction loop of its own; and one
+    # division and one square root, multiplied in (this runs at every RK4 stage)
     r2 = r_I[0] * r_I[0] + r_I[1] * r_I[1] + r_I[2] * r_I[2]
-    r = jnp.sqrt(r2)
-    g = -planet.mu_m3_s2 * r_I / (r2 * r)
+    inv_r2 = 1.0 / r2
+    inv_r3 = inv_r2 * jnp.sqrt(inv_r2)  # 1 / r^3
+    g = (-planet.mu_m3_s2 * inv_r3) * r_I
     if planet.gravity == "J2":
         x, y, z = r_I[0], r_I[1], r_I[2]
-        k = 1.5 * planet.J2 * planet.mu_m3_s2 * planet.a_m**2 / (r2 * r2 * r)
-        zr2 = 5.0 * z * z / r2
+        k = 1.5 * planet.J2 * planet.mu_m3_s2 * planet.a_m**2 * (inv_r2 * inv_r3)
+        zr2 = 5.0 * z * z * inv_r2
         g = g - k * jnp.array([x * (1.0 - zr2), y * (1.0 - zr2), z * (3.0 - zr2)])
     return g
 
