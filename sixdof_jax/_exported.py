@@ -21,6 +21,12 @@ with the compilation cache; the library alone never does), with concrete inputs 
 (a progress bar or a callback oracle cannot be serialized: the export fails and the call
 runs as usual). A file that cannot be read is replaced; nothing is lost either way.
 
+:func:`prepare` does the same for a program whose inputs are not computed yet, from their
+shapes, in a background thread: the command line compiles the outputs table while the
+trajectory is still being computed (on two cores most of the table's compile then hides under
+the propagator's). A later :func:`call` with inputs of those shapes waits for it and runs at
+once; if the thread failed, or the inputs differ, the call compiles as it would have.
+
 Files are read with ``jax.export.deserialize`` (StableHLO bytecode in a flatbuffer; hence
 the ``flatbuffers`` dependency, which is jax's own for this), never with pickle, and live
 in the user's own cache directory.
@@ -32,6 +38,8 @@ import functools
 import hashlib
 import importlib.util
 import os
+import threading
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, Callable
 
@@ -42,7 +50,7 @@ import numpy as np
 from sixdof_jax._cache import _OFF  # the same words as SIXDOF_JAX_CACHE's
 from sixdof_jax._checks import is_concrete
 
-__all__ = ["ENV_VAR", "enable", "call", "directory"]
+__all__ = ["ENV_VAR", "enable", "call", "prepare", "settle", "directory"]
 
 _STATE: dict[str, Path | None] = {"dir": None}
 
@@ -131,6 +139,11 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
     out_tree = jax.tree.structure(out_like)
     key = _key(name, static, in_tree, leaves)
     runner = _RUNNERS.get(key)  # called before in this process: no file, no lowering
+    pending = _PENDING.pop(key, None)
+    if runner is None and pending is not None:  # prepare()d: wait for its thread
+        runner = pending.result()
+        if runner is not None:
+            _RUNNERS[key] = runner
     if runner is None:
         runner = _load_or_export(d / f"{name}-{key}.jaxexport", name, fn, in_tree, leaves,
                                  static, out_tree, compiler_options)
@@ -149,6 +162,64 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
 
 #: the jitted runners of the programs this process has read or exported, by key
 _RUNNERS: dict[str, Callable] = {}
+
+#: programs being prepared in a background thread (:func:`prepare`), by key: each future's
+#: result is the compiled runner, or ``None`` when the thread failed
+_PENDING: dict[str, Future] = {}
+
+
+def prepare(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like: Any,
+            compiler_options: dict[str, Any] | None = None) -> bool:
+    """Read or export, and compile, the kept program of ``call(name, fn, args, static, ...)``
+    in a background thread, before its inputs exist.
+
+    ``args`` is as for :func:`call`, but any leaf may be a ``jax.ShapeDtypeStruct``: its
+    shape and dtype make the key, and its sharding is compiled for (give the one the input
+    will have: jit compiles again for an array committed to a device when it compiled for
+    one placed nowhere). A later :func:`call` whose inputs match waits for the thread and
+    then runs without compiling. An error in the thread is
+    not raised (that call then compiles as usual). Call :func:`settle` before the process
+    ends. Returns whether a thread was started: not when :func:`enable` is off, for
+    arguments whose key would not be faithful, or for a program already prepared or read.
+    """
+    if compiler_options is None:
+        compiler_options = getattr(fn, "compiler_options", None)
+    d = _STATE["dir"]
+    leaves, in_tree = jax.tree.flatten(args)
+    if d is None or static.get("progress") or not _faithful(
+            str(in_tree) + repr(sorted(static.items()))):
+        return False
+    key = _key(name, static, in_tree, leaves)
+    if key in _RUNNERS or key in _PENDING:
+        return False
+    out_tree = jax.tree.structure(out_like)
+    fut: Future = Future()
+
+    def work():
+        try:
+            runner = _load_or_export(d / f"{name}-{key}.jaxexport", name, fn, in_tree, leaves,
+                                     static, out_tree, compiler_options)
+            if runner is not None:
+                runner.lower(*leaves).compile()  # fills the jit's caches for these inputs
+            fut.set_result(runner)
+        except BaseException:  # noqa: BLE001 - never raised here: the call compiles instead
+            fut.set_result(None)
+
+    _PENDING[key] = fut
+    # a daemon, so that a process that ends early is not held up by a compile; settle() lets
+    # one that ends normally wait for it instead of stopping XLA midway
+    threading.Thread(target=work, name=f"sixdof_jax-prepare-{name}", daemon=True).start()
+    return True
+
+
+def settle(timeout: float | None = None) -> None:
+    """Wait for the threads that :func:`prepare` started (a process should not exit while
+    XLA compiles in one); their programs stay ready for :func:`call`."""
+    for fut in list(_PENDING.values()):
+        try:
+            fut.result(timeout=timeout)  # the thread never sets an exception
+        except TimeoutError:
+            return  # the daemon threads are left to the exit
 
 
 def _load_or_export(path, name, fn, in_tree, leaves, static, out_tree, compiler_options):

@@ -47,7 +47,12 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``sixdof`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
-    return importlib.import_module(COMMANDS[args.command]).main(args)
+    try:
+        return importlib.import_module(COMMANDS[args.command]).main(args)
+    finally:
+        exported = sys.modules.get("sixdof_jax._exported")
+        if exported is not None:  # not before XLA is done in a thread (outputs.prepare_table)
+            exported.settle()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -66,6 +66,10 @@ def main(args) -> int:
             return res
         traj, errors = res.trajectory, res.errors
     else:
+        # the outputs table compiles in a thread while the trajectory is computed (a cold
+        # cache: most of its compile hides under the propagator's on two cores)
+        if not case.is_coupled:
+            outputs.prepare_table(case.model, case.x0, case.n_steps // case.save_every + 1)
         traj = run_case(case, progress=args.progress)
     jax.block_until_ready(traj)
     wall = time.perf_counter() - wall0

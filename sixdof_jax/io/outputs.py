@@ -34,8 +34,8 @@ from sixdof_jax.core.events import EVENTS
 from sixdof_jax.env.planet import R_EI, R_VE
 from sixdof_jax.core.state import euler_rel, v_rel_E
 
-__all__ = ["COLUMNS", "column_names", "trajectory_table", "write_csv", "summary",
-           "write_summary"]
+__all__ = ["COLUMNS", "column_names", "trajectory_table", "prepare_table", "write_csv",
+           "summary", "write_summary"]
 
 _R2D = 180.0 / math.pi
 
@@ -140,11 +140,38 @@ def _table_model(model):
                                planet=dataclasses.replace(planet, gravity=gravity))
 
 
+_TABLE_OUT_LIKE = {name: 0.0 for name, _ in COLUMNS}  # the table program's output structure
+
+
 def _table(model, xs, ts, Cs):
     # through a serialized program when the command line keeps them (sixdof_jax._exported)
     return _exported.call("table", _table_jit, (_table_model(model), xs, ts, Cs), {},
-                          out_like={name: 0.0 for name, _ in COLUMNS},
+                          out_like=_TABLE_OUT_LIKE,
                           compiler_options=_TABLE_OPTIONS)
+
+
+def prepare_table(model, x0, n_samples: int) -> bool:
+    """Start compiling :func:`trajectory_table`'s program for a trajectory of ``n_samples``
+    samples of states like ``x0`` (a :class:`~sixdof_jax.core.integrate.Trajectory` of
+    ``n_steps // save_every + 1``), in a background thread, while the trajectory is computed.
+
+    The command line's: its outputs table is a second program after the propagator's, and on
+    a cold cache its compile then overlaps the propagator's instead of following it. Only
+    where programs are kept (:func:`sixdof_jax._exported.prepare`); returns whether a thread
+    was started. Nothing else changes: a table of other shapes compiles as before.
+    """
+    n, f8 = int(n_samples), jnp.result_type(float)
+    # on the default device, committed, as a program's outputs are (jit compiles again for
+    # arrays committed to a device when it was compiled for inputs placed nowhere)
+    on = jnp.zeros(()).sharding
+
+    def like(shape, dtype):
+        return jax.ShapeDtypeStruct(shape, dtype, sharding=on)
+
+    xs = jax.tree.map(lambda a: like((n, *np.shape(a)), jnp.result_type(a)), x0)
+    ts, Cs = like((n,), f8), like((n, 6), f8)  # C: CX, CY, CZ, Cl, Cm, Cn
+    return _exported.prepare("table", _table_jit, (_table_model(model), xs, ts, Cs), {},
+                             out_like=_TABLE_OUT_LIKE, compiler_options=_TABLE_OPTIONS)
 
 
 def trajectory_table(traj, model, *, valid_only: bool = True) -> dict[str, np.ndarray]:

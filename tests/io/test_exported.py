@@ -154,3 +154,80 @@ def test_a_static_part_printed_by_address_is_not_a_key():
     model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
     leaves, tree = jax.tree.flatten((model, _x0()))
     assert _exported._faithful(str(tree))
+
+
+# -- prepare(): a program compiled in a background thread before its inputs exist ----------
+class _MainThreadCompiles:
+    """Counts traces and XLA compiles made on the calling thread (not on prepare's)."""
+
+    def __init__(self):
+        import threading
+
+        self.main, self.events = threading.main_thread(), []
+
+    def __call__(self, name, secs, **_):
+        import threading
+
+        if threading.current_thread() is self.main and name.endswith(
+                ("jaxpr_trace_duration", "backend_compile_duration")):
+            self.events.append(name)
+
+    def __enter__(self):
+        jax.monitoring.register_event_duration_secs_listener(self)
+        return self
+
+    def __exit__(self, *exc):
+        jax.monitoring.unregister_event_duration_listener(self)
+
+
+def test_a_prepared_table_is_used_and_gives_the_table(kept):
+    from sixdof_jax.core.model import Model
+    from sixdof_jax.env.atmosphere import Atmosphere
+    from sixdof_jax.env.planet import Planet
+    from sixdof_jax.env.wind import NoWind
+    from sixdof_jax.io import outputs
+    from tests.helpers import finner_vehicle
+
+    model = Model(vehicle=finner_vehicle(), planet=Planet.wgs84(), atmosphere=Atmosphere.us76(),
+                  wind=NoWind(), aero=aero.DragCoefficient(C_D=jnp.asarray(0.3)), rates="air")
+    x0 = State(r_I=jnp.array([6.4e6, 1e3, 2e3]), v_B=jnp.array([200.0, 3.0, 5.0]),
+               att=jnp.array([1.0, 0.0, 0.0, 0.0]), omega_B=jnp.array([0.1, 0.2, -0.1]))
+    kw = dict(dt=0.01, n_steps=30, save_every=3, stop_alt_m=None)
+    # as the command line does: prepared from the case, before the trajectory exists
+    assert outputs.prepare_table(model, x0, kw["n_steps"] // kw["save_every"] + 1)
+    traj = propagate(model, x0, **kw)
+    with _MainThreadCompiles() as seen:
+        table = outputs.trajectory_table(traj, model)
+    assert seen.events == []  # neither traced nor compiled here: the thread's program ran
+    assert not _exported._PENDING
+    _exported.enable(None)
+    plain = outputs.trajectory_table(traj, model)
+    assert list(table) == list(plain)
+    for k in plain:
+        assert np.array_equal(table[k], plain[k]), k
+
+
+def test_prepare_is_off_without_kept_programs_and_a_failed_thread_loses_nothing(kept):
+    from sixdof_jax.io import outputs
+
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    traj = propagate(model, _x0(), **KW)
+    # a program that cannot be kept (a host callback: the export fails in the thread)
+    fn = jax.jit(lambda x: jax.pure_callback(np.cos, jax.ShapeDtypeStruct((3,), x.dtype), x))
+    sds = jax.ShapeDtypeStruct((3,), jnp.result_type(float))
+    assert _exported.prepare("cos", fn, (sds,), {}, out_like=0.0)
+    _exported.settle()
+    x = jnp.array([0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(_exported.call("cos", fn, (x,), {}, out_like=0.0),
+                                  np.cos(np.asarray(x)))
+    assert not _exported._PENDING
+    # inputs of other shapes than prepared: the call compiles its own program
+    assert outputs.prepare_table(model, _x0(), 999)
+    table = outputs.trajectory_table(traj, model)
+    assert len(table["t_s"]) == int(np.sum(np.asarray(traj.valid)))
+    assert len(_exported._PENDING) == 1  # the unused one, still waited for at the end
+    _exported.settle()
+    _exported._PENDING.clear()
+    _exported.enable(None)
+    assert not outputs.prepare_table(model, _x0(), 3)
+    assert not _exported._PENDING
