@@ -543,6 +543,22 @@ def refine_impact(planet, x_end, t_end, x_hit, t_event, status, level):
             jax.tree.map(lambda a, b: jnp.where(is_hit, b, a), x_end, x_imp))
 
 
+_refine_impact = ScalarJit(refine_impact)
+
+
+def _refined(traj_hit, planet, level) -> Trajectory:
+    """The trajectory of a ``defer_impact`` run, with its ground crossing refined when it
+    has one (:func:`refine_impact`, as its own program: compiled only then)."""
+    traj, x_hit = traj_hit
+    if int(traj.status) != GROUND_IMPACT:  # waits for the run: one number read back
+        return traj
+    t_event, x_event = _exported.call(
+        "refine_impact", _refine_impact,
+        (planet, traj.x_end, traj.t_end, x_hit, traj.t_event, traj.status, level), {},
+        out_like=(0.0, traj.x_end))
+    return dataclasses.replace(traj, t_event=t_event, x_event=x_event)
+
+
 def _trajectory_like(x0: State) -> Trajectory:
     """A :class:`Trajectory` of ``_propagate``'s output structure (placeholder leaves)."""
     z = 0.0
@@ -617,7 +633,10 @@ def propagate(
             run ``n_steps``.
         stop_alt_m: stop at ground impact when the geodetic altitude falls below this [m]
             (default 0: sea level; a run that starts there going down ends at its first
-            step, so pass a case's own ``stop_alt_m``); ``None`` disables the check.
+            step, so pass a case's own ``stop_alt_m``); ``None`` disables the check. Called
+            on concrete values, a run with the check waits for its end state before
+            returning: the crossing is refined by a second small program, compiled only for a
+            run that hit the ground.
         progress: show a tqdm progress bar (unbatched runs only).
         freeze: what a frozen step holds (static): ``"coefficients"`` or ``"loads"`` (see
             :func:`rk4_step`).
@@ -646,6 +665,13 @@ def propagate(
         if bad:
             raise ValueError(f"initial state has non-finite {', '.join(bad)}")
     ground_stop = stop_alt_m is not None
+    # Called on concrete values, the ground crossing is refined by a second, small program,
+    # and only when the run hit the ground (its status read back): a run that ends otherwise
+    # never compiles the refinement (half a second of XLA). Under jit, vmap or grad it stays
+    # in the one program.
+    refine_after = (ground_stop and not _defer_impact and all(
+        is_concrete(a) for a in jax.tree.leaves((model, x0, dt, t0, t_final, stop_alt_m))))
+    defer = bool(_defer_impact or refine_after)
     if _mass_structure is None:
         _mass_structure = model.vehicle.mass_structure()
     if progress:
@@ -660,8 +686,10 @@ def propagate(
             dict(n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
                  ground_stop=ground_stop, progress=progress, freeze=freeze,
                  mass_structure=_mass_structure, rolled_stages=bool(_rolled_stages),
-                 defer_impact=bool(_defer_impact)),
-            out_like=(_trajectory_like(x0), x0) if _defer_impact else _trajectory_like(x0))
+                 defer_impact=defer),
+            out_like=(_trajectory_like(x0), x0) if defer else _trajectory_like(x0))
+        if refine_after:
+            traj = _refined(traj, model.planet, stop_alt_m)
         if progress:
             jax.block_until_ready(traj)
     finally:
