@@ -2,7 +2,7 @@
 
 :func:`propagate_batch` is ``jax.vmap(propagate)`` with the batch axis 0 of the initial states
 and of whichever model leaves you disperse (the ground crossings refined member by member,
-``integrate.refine_impact``). When JAX sees more than one device it also splits
+``integrate.refine_impact``, by a second program run only when a member hit the ground). When JAX sees more than one device it also splits
 the batch across them with ``jax.shard_map`` (each device runs its share of the trajectories;
 the results agree with one device's to round-off). On a CPU, XLA runs one program on one thread, so to
 use several cores start Python with, e.g.::
@@ -23,6 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
+from sixdof_jax._checks import is_concrete
+from sixdof_jax.core.events import GROUND_IMPACT
 from sixdof_jax.core.integrate import Trajectory, check_settings, propagate, refine_impact
 from sixdof_jax.env.planet import check_flat_rotation
 
@@ -126,12 +128,24 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     chunk = B + (-B % nd) if chunk_size is None else min(chunk_size, B) + (-min(chunk_size, B) % nd)
     n_pad = -B % chunk  # every device gets the same share of every chunk
     model, x0 = _pad(model, m_axes, n_pad), _pad(x0, x_axes, n_pad)
-    fn = _compiled(jax.tree.structure(model), tuple(m_axes), jax.tree.structure(x0),
-                   tuple(x_axes), tuple(sorted(static.items())), devices)
+    fn, refine = _compiled(jax.tree.structure(model), tuple(m_axes), jax.tree.structure(x0),
+                           tuple(x_axes), tuple(sorted(static.items())), devices)
+    level = dynamic.get("stop_alt_m", 0.0)
+    # Called on concrete values, the ground crossings are refined by a second program, and
+    # only for a chunk in which a member hit the ground (statuses read back): a batch that
+    # ends otherwise never compiles it (integrate._refined). Traced, both run as one.
+    concrete = all(is_concrete(a) for a in jax.tree.leaves((model, x0, dynamic)))
+
+    def part(m, x):
+        traj, x_hit = fn(m, x, dynamic)
+        if level is None or (concrete and not np.any(np.asarray(traj.status) == GROUND_IMPACT)):
+            return traj
+        return refine(m, traj, x_hit, level)
+
     if chunk == B + n_pad:
-        out = fn(model, x0, dynamic)
+        out = part(model, x0)
     else:
-        parts = [fn(_take(model, m_axes, i, chunk), _take(x0, x_axes, i, chunk), dynamic)
+        parts = [part(_take(model, m_axes, i, chunk), _take(x0, x_axes, i, chunk))
                  for i in range(0, B + n_pad, chunk)]
         out = jax.tree.map(lambda *v: jnp.concatenate(v), *parts)
     return jax.tree.map(lambda v: v[:B], out) if n_pad else out
@@ -148,7 +162,9 @@ _STATIC = ("n_steps", "save_every", "scheme", "progress", "freeze")
 
 @functools.lru_cache(maxsize=32)
 def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
-    """The jitted batched program, built once per structure, axes, settings and devices."""
+    """The jitted batched programs, built once per structure, axes, settings and devices:
+    the run, returning ``(trajectory, x_hit)`` with the ground crossings not yet refined, and
+    the refinement, ``(model, trajectory, x_hit, level) -> trajectory``."""
     static = dict(static_items)
 
     def run(m, x, dyn):
@@ -159,11 +175,7 @@ def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
     vmapped = jax.vmap(run, in_axes=(m_axes_tree, x_def.unflatten(x_axes), None))
     planet_axes = jax.tree.leaves(m_axes_tree.planet, is_leaf=lambda a: a is None)
 
-    def batched(m, x, dyn):
-        traj, x_hit = vmapped(m, x, dyn)
-        level = dyn.get("stop_alt_m", 0.0)
-        if level is None:  # no ground stop
-            return traj
+    def refined(m, traj, x_hit, level):
         # the ground crossing, member by member (integrate.refine_impact: why); a dispersed
         # planet goes with each member
         ends = (traj.x_end, traj.t_end, x_hit, traj.t_event, traj.status)
@@ -173,21 +185,27 @@ def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
             planets = _member_planets(m.planet, planet_axes, traj.t_end.shape[0])
             t_ev, x_ev = jax.lax.map(lambda e: refine_impact(*e, level), (planets, *ends))
         return dataclasses.replace(traj, t_event=t_ev, x_event=x_ev)
+
     if len(devices) == 1:
-        return jax.jit(batched)
+        return jax.jit(vmapped), jax.jit(refined)
     mesh = Mesh(np.array(devices), ("batch",))
     spec = lambda a: PartitionSpec("batch") if a == 0 else PartitionSpec()  # noqa: E731
     m_spec = m_def.unflatten([spec(a) for a in m_axes])
     x_spec = x_def.unflatten([spec(a) for a in x_axes])
+    batch, shared = PartitionSpec("batch"), PartitionSpec()
 
     def split(m, x, dyn):
         # check_vma=False: the propagator's post-event branch holds constants that JAX's
         # replication checker would flag, though every value in it is per-trajectory
-        return jax.shard_map(batched, mesh=mesh,
-                             in_specs=(m_spec, x_spec, jax.tree.map(lambda _: PartitionSpec(), dyn)),
-                             out_specs=PartitionSpec("batch"), check_vma=False)(m, x, dyn)
+        return jax.shard_map(vmapped, mesh=mesh,
+                             in_specs=(m_spec, x_spec, jax.tree.map(lambda _: shared, dyn)),
+                             out_specs=batch, check_vma=False)(m, x, dyn)
 
-    return jax.jit(split)
+    def split_refined(m, traj, x_hit, level):
+        return jax.shard_map(refined, mesh=mesh, in_specs=(m_spec, batch, batch, shared),
+                             out_specs=batch, check_vma=False)(m, traj, x_hit, level)
+
+    return jax.jit(split), jax.jit(split_refined)
 
 
 def _member_planets(planet, axes, n):

@@ -109,6 +109,15 @@ def test_split_over_two_host_devices_matches_one_device():
             # a different batch per program may vectorize differently: round-off, not more
             a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(b).max()))
+        # the lowest member hits the ground (the crossings refined on each device's share)
+        kw = dict(kw, stop_alt_m=998.0)
+        two = propagate_batch(model, x0s, **kw)
+        one = propagate_batch(model, x0s, devices=jax.devices()[:1], **kw)
+        assert [int(s) for s in two.status] == [1, 0, 0], two.status  # GROUND_IMPACT, COMPLETED
+        for a, b in zip(jax.tree.leaves(two), jax.tree.leaves(one)):
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(b).max()))
+        assert float(two.t_event[0]) < 0.4 and float(two.x_event.r_I[0, 2]) > -998.0 - 1e-6
         print("ok")
     """)
     env = dict(os.environ)
@@ -162,3 +171,35 @@ def test_batch_ground_impacts_equal_single_runs(disperse_planet):
         for a, b in zip(jax.tree.leaves(tr.x_event), jax.tree.leaves(one.x_event)):
             np.testing.assert_allclose(np.asarray(a[i]), np.asarray(b), rtol=1e-8, atol=1e-8)
     assert len({float(t) for t in tr.t_event}) == 3  # the members differ
+    # traced (propagate_batch inside jit), the refinement is part of the program: the same
+    traced = jax.jit(lambda m, x: propagate_batch(m, x, model_axes=axes, **kw))(
+        models, jax.tree.map(stack, *x0s))
+    np.testing.assert_allclose(np.asarray(traced.t_event), np.asarray(tr.t_event), rtol=1e-12)
+
+
+def test_a_batch_that_does_not_hit_the_ground_runs_no_refinement(monkeypatch):
+    # the ground crossings are refined by a second program, run only for a chunk in which a
+    # member hit the ground (sharded.propagate_batch)
+    from sixdof_jax.batch import sharded
+
+    calls = []
+    real = sharded._compiled
+
+    def counting(*a):
+        fn, refine = real(*a)
+        return fn, lambda *b: calls.append(1) or refine(*b)
+
+    monkeypatch.setattr(sharded, "_compiled", counting)
+    x0s = State(r_I=jnp.array([[0.0, 0.0, -1000.0], [0.0, 0.0, -1003.0]]),
+                v_B=jnp.tile(jnp.array([100.0, 0.0, 10.0]), (2, 1)),
+                att=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (2, 1)),
+                omega_B=jnp.zeros((2, 3)))
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    kw = dict(dt=0.05, n_steps=8, save_every=4, devices=jax.devices()[:1])
+    miss = propagate_batch(model, x0s, stop_alt_m=990.0, **kw)  # falls about 4 m
+    assert [int(s) for s in miss.status] == [0, 0] and calls == []
+    hit = propagate_batch(model, x0s, stop_alt_m=998.0, chunk_size=1, **kw)
+    assert [int(s) for s in hit.status] == [1, 0] and calls == [1]  # only the first chunk
+    one = propagate(model, jax.tree.map(lambda v: v[0], x0s), dt=0.05, n_steps=8,
+                    save_every=4, stop_alt_m=998.0)
+    np.testing.assert_allclose(float(hit.t_event[0]), float(one.t_event), rtol=1e-12)
