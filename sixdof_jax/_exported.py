@@ -177,10 +177,10 @@ def prepare(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_li
     shape and dtype make the key, and its sharding is compiled for (give the one the input
     will have: jit compiles again for an array committed to a device when it compiled for
     one placed nowhere). A later :func:`call` whose inputs match waits for the thread and
-    then runs without compiling. An error in the thread is
-    not raised (that call then compiles as usual). Call :func:`settle` before the process
-    ends. Returns whether a thread was started: not when :func:`enable` is off, for
-    arguments whose key would not be faithful, or for a program already prepared or read.
+    then runs without compiling. An error in the thread is not raised (that call then
+    compiles as usual). Call :func:`settle` before the process ends. Returns whether a
+    thread was started: not when :func:`enable` is off, for arguments whose key would not
+    be faithful, or for a program already prepared or read.
     """
     if compiler_options is None:
         compiler_options = getattr(fn, "compiler_options", None)
