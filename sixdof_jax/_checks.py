@@ -10,6 +10,11 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def all_concrete(tree) -> bool:
+    """True when no leaf of ``tree`` is a tracer: a call on values, from Python."""
+    return all(is_concrete(x) for x in jax.tree.leaves(tree))
+
+
 def f64(x) -> jax.Array:
     """``x`` as a float64 array (the project's one conversion; x64 is on at import)."""
     return jnp.asarray(x, dtype=jnp.float64)

@@ -138,8 +138,7 @@ class ScalarJit:
     def __call__(self, *args, **static):
         import jax
 
-        from sixdof_jax._checks import is_concrete
+        from sixdof_jax._checks import all_concrete
 
-        scalar = (jax.default_backend() == "cpu"
-                  and all(is_concrete(x) for x in jax.tree.leaves(args)))
+        scalar = jax.default_backend() == "cpu" and all_concrete(args)
         return (self._concrete if scalar else self._traced)(*args, **static)

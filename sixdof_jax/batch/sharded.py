@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from sixdof_jax._checks import is_concrete
-from sixdof_jax.core.events import GROUND_IMPACT
+from sixdof_jax._checks import all_concrete
+from sixdof_jax.core.events import any_ground_impact
 from sixdof_jax.core.integrate import Trajectory, check_settings, propagate, refine_impact
 from sixdof_jax.env.planet import check_flat_rotation
 
@@ -135,11 +135,11 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     # Called on concrete values, the ground crossings are refined by a second program, and
     # only for a chunk in which a member hit the ground (statuses read back): a batch that
     # ends otherwise never compiles it (integrate._refined). Traced, both run as one.
-    concrete = all(is_concrete(a) for a in jax.tree.leaves((model, x0, dynamic)))
+    concrete = all_concrete((model, x0, dynamic))
 
     def part(m, x):
         traj, x_hit = fn(m, x, dynamic)
-        if level is None or (concrete and not np.any(np.asarray(traj.status) == GROUND_IMPACT)):
+        if level is None or (concrete and not any_ground_impact(traj.status)):
             return traj
         return refine(m, traj, x_hit, level)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 __all__ = [
     "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE", "ORACLE_FAILED",
-    "EVENTS", "OK_EVENTS", "MESSAGES", "is_ok", "message",
+    "EVENTS", "OK_EVENTS", "MESSAGES", "is_ok", "message", "any_ground_impact",
 ]
 
 #: event codes reported in ``Trajectory.status``
@@ -49,3 +49,11 @@ def is_ok(event) -> bool:
 def message(event) -> str:
     """What an event (code or name) means, in words."""
     return MESSAGES[_name(event)]
+
+
+def any_ground_impact(status) -> bool:
+    """Whether a concrete status (one run's, or a batch's array) holds a ground impact: read
+    back from the device, so it waits for the run."""
+    import numpy as np
+
+    return bool(np.any(np.asarray(status) == GROUND_IMPACT))

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax import _exported
-from sixdof_jax._checks import is_concrete
+from sixdof_jax._checks import all_concrete, is_concrete
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax._xla_flags import ScalarJit
@@ -63,6 +63,7 @@ from sixdof_jax.core.events import (
     GROUND_IMPACT,
     NONFINITE,
     ORACLE_FAILED,
+    any_ground_impact,
     is_ok,
     message,
 )
@@ -550,7 +551,7 @@ def _refined(traj_hit, planet, level) -> Trajectory:
     """The trajectory of a ``defer_impact`` run, with its ground crossing refined when it
     has one (:func:`refine_impact`, as its own program: compiled only then)."""
     traj, x_hit = traj_hit
-    if int(traj.status) != GROUND_IMPACT:  # waits for the run: one number read back
+    if not any_ground_impact(traj.status):
         return traj
     t_event, x_event = _exported.call(
         "refine_impact", _refine_impact,
@@ -659,7 +660,8 @@ def propagate(
     """
     check_settings(dt=dt, n_steps=n_steps, save_every=save_every, scheme=scheme, freeze=freeze)
     check_flat_rotation(model.planet)
-    if all(is_concrete(a) for a in jax.tree.leaves(x0)):
+    x0_concrete = all_concrete(x0)
+    if x0_concrete:
         bad = [f for f in ("r_I", "v_B", "att", "omega_B")
                if not np.all(np.isfinite(np.asarray(getattr(x0, f))))]
         if bad:
@@ -669,8 +671,8 @@ def propagate(
     # and only when the run hit the ground (its status read back): a run that ends otherwise
     # never compiles the refinement (half a second of XLA). Under jit, vmap or grad it stays
     # in the one program.
-    refine_after = (ground_stop and not _defer_impact and all(
-        is_concrete(a) for a in jax.tree.leaves((model, x0, dt, t0, t_final, stop_alt_m))))
+    refine_after = (ground_stop and not _defer_impact and x0_concrete
+                    and all_concrete((model, dt, t0, t_final, stop_alt_m)))
     defer = bool(_defer_impact or refine_after)
     if _mass_structure is None:
         _mass_structure = model.vehicle.mass_structure()
