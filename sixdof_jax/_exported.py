@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax._cache import _OFF  # the same words as SIXDOF_JAX_CACHE's
-from sixdof_jax._checks import is_concrete
+from sixdof_jax._checks import all_concrete
 
 __all__ = ["ENV_VAR", "enable", "call", "prepare", "settle", "directory"]
 
@@ -127,17 +127,11 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
             ``jax.jit`` options do not carry over); by default ``fn.compiler_options``
             where it has them (:class:`sixdof_jax._xla_flags.ScalarJit`).
     """
-    if compiler_options is None:
-        compiler_options = getattr(fn, "compiler_options", None)
-    d = _STATE["dir"]
-    if d is None or static.get("progress"):  # the library's default: nothing else to do
+    keyed = _keyed(name, args, static, values_only=True)
+    if keyed is None:  # off (the library's default), traced, or not to be keyed
         return fn(*args, **static)
-    leaves, in_tree = jax.tree.flatten(args)
-    if (not all(is_concrete(x) for x in leaves)
-            or not _faithful(str(in_tree) + repr(sorted(static.items())))):
-        return fn(*args, **static)
+    leaves, in_tree, key, path = keyed
     out_tree = jax.tree.structure(out_like)
-    key = _key(name, static, in_tree, leaves)
     runner = _RUNNERS.get(key)  # called before in this process: no file, no lowering
     pending = _PENDING.pop(key, None)
     if runner is None and pending is not None:  # prepare()d: wait for its thread
@@ -145,8 +139,8 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
         if runner is not None:
             _RUNNERS[key] = runner
     if runner is None:
-        runner = _load_or_export(d / f"{name}-{key}.jaxexport", name, fn, in_tree, leaves,
-                                 static, out_tree, compiler_options)
+        runner = _load_or_export(path, name, fn, in_tree, leaves, static, out_tree,
+                                 compiler_options)
         if runner is None:  # host callbacks, an unwritable directory: run it as usual
             return fn(*args, **static)
         _RUNNERS[key] = runner
@@ -182,23 +176,17 @@ def prepare(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_li
     thread was started: not when :func:`enable` is off, for arguments whose key would not
     be faithful, or for a program already prepared or read.
     """
-    if compiler_options is None:
-        compiler_options = getattr(fn, "compiler_options", None)
-    d = _STATE["dir"]
-    leaves, in_tree = jax.tree.flatten(args)
-    if d is None or static.get("progress") or not _faithful(
-            str(in_tree) + repr(sorted(static.items()))):
+    keyed = _keyed(name, args, static, values_only=False)
+    if keyed is None or keyed[2] in _RUNNERS or keyed[2] in _PENDING:
         return False
-    key = _key(name, static, in_tree, leaves)
-    if key in _RUNNERS or key in _PENDING:
-        return False
+    leaves, in_tree, key, path = keyed
     out_tree = jax.tree.structure(out_like)
     fut: Future = Future()
 
     def work():
         try:
-            runner = _load_or_export(d / f"{name}-{key}.jaxexport", name, fn, in_tree, leaves,
-                                     static, out_tree, compiler_options)
+            runner = _load_or_export(path, name, fn, in_tree, leaves, static, out_tree,
+                                     compiler_options)
             if runner is not None:
                 runner.lower(*leaves).compile()  # fills the jit's caches for these inputs
             fut.set_result(runner)
@@ -222,9 +210,28 @@ def settle(timeout: float | None = None) -> None:
             return  # the daemon threads are left to the exit
 
 
+def _keyed(name, args, static, *, values_only):
+    """``(leaves, in_tree, key, path)`` of a call that may go through a kept program (``path``
+    its file), for :func:`call` and :func:`prepare` alike; ``None`` when programs are not
+    kept, for a progress bar, for traced arguments where ``values_only`` (a call under
+    ``jit``, ``vmap`` or ``grad``), or when the call's static part would not make a
+    faithful key."""
+    if _STATE["dir"] is None or static.get("progress"):
+        return None
+    leaves, in_tree = jax.tree.flatten(args)
+    if values_only and not all_concrete(leaves):
+        return None
+    if not _faithful(str(in_tree) + repr(sorted(static.items()))):
+        return None
+    key = _key(name, static, in_tree, leaves)
+    return leaves, in_tree, key, _STATE["dir"] / f"{name}-{key}.jaxexport"
+
+
 def _load_or_export(path, name, fn, in_tree, leaves, static, out_tree, compiler_options):
     """The runner of the kept program at ``path``, exported (and written) first when there is
     none or it cannot be read; ``None`` when the program cannot be exported."""
+    if compiler_options is None:
+        compiler_options = getattr(fn, "compiler_options", None)
     exp = None
     if path.is_file():
         try:
