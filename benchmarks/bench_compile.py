@@ -30,6 +30,8 @@ _CHILD = r"""
 import json, statistics, sys, time
 from collections import defaultdict
 sys.path.insert(0, {bench!r})
+from _timing import start_jax
+start_jax()  # as the sixdof command: the small-loop option, double precision
 import jax
 import sixdof_jax
 from jax import monitoring
@@ -43,7 +45,7 @@ if which == "siad":
     run = lambda: sixdof_jax.run_case(case).x_end
 else:
     from bench_propagate import DT, N_STEPS, SAVE_EVERY, nesc06
-    from sixdof_jax.core.integrate import propagate
+    propagate = sixdof_jax.propagate
     model, x0 = nesc06()
     run = lambda: propagate(model, x0, dt=DT, n_steps=N_STEPS, save_every=SAVE_EVERY,
                             scheme=which)

@@ -23,10 +23,10 @@ from __future__ import annotations
 import os
 import sys
 
-if "--host-devices" in sys.argv:  # XLA reads this before JAX starts, so before `import jax`
-    _n = sys.argv[sys.argv.index("--host-devices") + 1]
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + f" --xla_force_host_platform_device_count={_n}").strip()
+from _timing import host_devices_arg, median_time, start_jax  # same folder
+
+if __name__ == "__main__":  # XLA reads its options before JAX starts, so before `import jax`
+    start_jax(host_devices_arg())
 
 import argparse
 import platform
@@ -39,18 +39,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import sixdof_jax  # noqa: F401  (x64)
-from sixdof_jax.aero.models import DragCoefficient
-from sixdof_jax.batch.sharded import propagate_batch
-from sixdof_jax.env.atmosphere import Atmosphere
-from sixdof_jax.env.wind import NoWind
-from sixdof_jax.core.integrate import propagate
-from sixdof_jax.core.model import Model
-from sixdof_jax.env.planet import Planet
-from sixdof_jax.core.state import initial_state
-from sixdof_jax.core.vehicle import Vehicle
-
-from _timing import median_time  # noqa: E402  (benchmarks/ is on sys.path)
+from sixdof_jax import (Atmosphere, DragCoefficient, Model, NoWind, Planet, Vehicle,
+                        initial_state, load_case, propagate, propagate_batch, run_case)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -174,8 +164,8 @@ def main(argv=None):
     if len(jax.devices()) > 1:
         split = batch_on(jax.devices())
 
-    siad = sixdof_jax.load_case("siad_2643")
-    run_s = lambda: sixdof_jax.run_case(siad).x_end  # noqa: E731
+    siad = load_case("siad_2643")
+    run_s = lambda: run_case(siad).x_end  # noqa: E731
     t = time.perf_counter()
     jax.block_until_ready(run_s())
     compile_s = time.perf_counter() - t

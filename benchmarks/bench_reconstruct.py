@@ -156,4 +156,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from _timing import start_jax  # same folder
+
+    start_jax()
     main()

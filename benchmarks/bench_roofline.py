@@ -25,11 +25,10 @@ to round-off.
 
     python benchmarks/bench_roofline.py [--batch 4096] [--steps 1000] [--repeats 3]
         [--host-devices 2] [--roofline-dir DIR] [--memory 100000]
-        [--variants batch-major,batch-major:4,batch-major:1:1024]
+        [--chunks 1024,8192]
 
-``--variants`` adds rows for the batch-major carry of ``batch_major.py`` (an experiment
-kept beside this script), scan unrolling and chunk sizes, each compared with the same run's baseline and
-checked against the default path's final states (the "vs" lines at the end).
+``--chunks`` adds rows for ``propagate_batch(..., chunk_size=K)``, each compared with the same
+run's baseline and checked against the unchunked final states (the "vs" lines at the end).
 """
 
 from __future__ import annotations
@@ -37,11 +36,10 @@ from __future__ import annotations
 import os
 import sys
 
-if __name__ == "__main__":  # XLA reads this before JAX starts, so before `import jax`
-    _n = sys.argv[sys.argv.index("--host-devices") + 1] if "--host-devices" in sys.argv else "2"
-    if "--memory-child" not in sys.argv and int(_n) > 1:
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                                   + f" --xla_force_host_platform_device_count={_n}").strip()
+from _timing import host_devices_arg, start_jax  # same folder
+
+if __name__ == "__main__":  # XLA reads its options before JAX starts, so before `import jax`
+    start_jax(1 if "--memory-child" in sys.argv else host_devices_arg(default=2))
 
 import argparse
 import contextlib
@@ -165,9 +163,8 @@ def time_plain_jax(mod, n, steps, repeats, device):
     return rate, cpu_rate, first, float(jnp.sum(out[:, 0] + out[:, 8])), np.asarray(out)
 
 
-def time_project(case, x0, steps, repeats, devices, chunk_size=None, layout="vmap", unroll=1):
-    run = lambda: propagate_batch_end(case, x0, steps, devices, chunk_size, layout,  # noqa: E731
-                                      unroll)
+def time_project(case, x0, steps, repeats, devices, chunk_size=None):
+    run = lambda: propagate_batch_end(case, x0, steps, devices, chunk_size)  # noqa: E731
     t = time.perf_counter()
     x_end = jax.block_until_ready(run())
     first = time.perf_counter() - t
@@ -175,18 +172,12 @@ def time_project(case, x0, steps, repeats, devices, chunk_size=None, layout="vma
     return rate, cpu_rate, first, x_end
 
 
-def propagate_batch_end(case, x0, steps, devices, chunk_size=None, layout=None, unroll=1):
-    """The final states of ``propagate_batch``; with ``layout`` (``"vmap"`` or
-    ``"batch-major"``) and ``unroll``, of the experiment in ``batch_major.py`` (same folder)."""
+def propagate_batch_end(case, x0, steps, devices, chunk_size=None):
+    """The final states of ``propagate_batch`` on ``devices``, in chunks of ``chunk_size``."""
     x0 = jax.device_put(x0, devices[0]) if len(devices) == 1 else x0
-    kw = dict(dt=case.dt, n_steps=steps, save_every=steps, scheme=case.scheme, stop_alt_m=None)
-    if layout is not None:
-        from batch_major import propagate_batch_layout
-
-        return propagate_batch_layout(case.model, x0, devices=devices, layout=layout,
-                                      unroll=unroll, chunk_size=chunk_size, **kw).x_end
-    return sj.propagate_batch(case.model, x0, devices=devices, chunk_size=chunk_size,
-                              **kw).x_end
+    return sj.propagate_batch(case.model, x0, dt=case.dt, n_steps=steps, save_every=steps,
+                              scheme=case.scheme, stop_alt_m=None, devices=devices,
+                              chunk_size=chunk_size).x_end
 
 
 def memory_child(n, steps, chunk):
@@ -221,11 +212,9 @@ def main(argv=None):
     ap.add_argument("--memory-steps", type=int, default=100,
                     help="steps for --memory (the peak does not grow with them)")
     ap.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--variants", default="",
-                    help="extra project rows, comma-separated LAYOUT[:unroll[:chunk]] "
-                         "(LAYOUT vmap or batch-major; chunk: propagate_batch's chunk_size), "
-                         "each run on 1 device and on the host devices, e.g. "
-                         "'batch-major,batch-major:1:1024,batch-major:4'")
+    ap.add_argument("--chunks", default="",
+                    help="extra project rows, comma-separated chunk sizes of propagate_batch, "
+                         "each run on 1 device and on the host devices, e.g. '1024,8192'")
     args = ap.parse_args(argv)
     if args.memory_child:
         return memory_child(args.memory, args.steps, args.chunk)
@@ -269,13 +258,10 @@ def main(argv=None):
         proj[label] = (rate, x_end, cpu_rate)
         rows.append((f"sixdof_jax roofline.toml, {label}", ", ".join(map(str, devs)), rate,
                      cpu_rate, first))
-    for v in filter(None, args.variants.split(",")):
-        parts = v.split(":")
-        layout, unroll, chunk = parts + ["1", "0"][len(parts) - 1:]
+    for chunk in filter(None, args.chunks.split(",")):
         for label, devs in configs:
-            rate, cpu_rate, first, x_end = time_project(
-                case, x0, S, R, devs, int(chunk) or None, layout, int(unroll))
-            name = f"{layout} u{unroll}" + (f" chunk {chunk}" if int(chunk) else "")
+            rate, cpu_rate, first, x_end = time_project(case, x0, S, R, devs, int(chunk))
+            name = f"chunks of {chunk}"
             proj[f"{name}, {label}"] = (rate, x_end, cpu_rate)
             rows.append((f"  {name}, {label}", ", ".join(map(str, devs)), rate, cpu_rate,
                          first))

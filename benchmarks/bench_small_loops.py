@@ -1,6 +1,9 @@
-"""XLA:CPU's small-loop option (``sixdof_jax._xla_flags``): run time with and without it.
+"""XLA:CPU's small-loop option (docs/speed.md): run time with and without it.
 
-The option is read once per process, so each setting runs in its own child process; the
+The ``sixdof`` command sets the option, a Python program opts in with
+``sixdof_jax.config.small_loops()``, and ``SIXDOF_JAX_SMALL_LOOP_BYTES`` chooses the threshold
+or turns it off; each child here opts in with the setting under test. The option is read once
+per process, so each setting runs in its own child process; the
 settings take turns (``--rounds``), so a change in the machine's load falls on all of them.
 Each child times, after its compile:
 
@@ -33,6 +36,9 @@ REPO = Path(__file__).resolve().parents[1]
 def child(batches, repeats):
     import time
 
+    from _timing import start_jax  # same folder
+
+    start_jax()  # the option as SIXDOF_JAX_SMALL_LOOP_BYTES sets it, double precision
     import jax
     import numpy as np
 

@@ -58,12 +58,11 @@ import os
 import jax
 import numpy as np
 
-import sixdof_jax  # noqa: F401  (x64)
 from sixdof_jax.io import load_case
 from sixdof_jax.core.integrate import propagate
 from sixdof_jax.env.planet import G0, Planet, R_VE
 from sixdof_jax.core.rotations import quat_to_dcm
-from sixdof_jax.core.state import geodetic, initial_state
+from sixdof_jax.env.kinematics import geodetic, initial_state
 
 PAPER = {"displacement": (1e-8, 1e-7), "orientation": (1e-7, 1e-4)}
 
@@ -250,4 +249,7 @@ def _report(args, freeze):
 
 
 if __name__ == "__main__":
+    from _timing import start_jax  # same folder
+
+    start_jax()
     main()
