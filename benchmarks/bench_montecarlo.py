@@ -22,10 +22,10 @@ from __future__ import annotations
 import os
 import sys
 
-if "--host-devices" in sys.argv:  # XLA reads this before JAX starts, so before `import jax`
-    _n = sys.argv[sys.argv.index("--host-devices") + 1]
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + f" --xla_force_host_platform_device_count={_n}").strip()
+if __name__ == "__main__":  # XLA reads its options before JAX starts, so before `import jax`
+    from _timing import host_devices_arg, start_jax  # same folder
+
+    start_jax(host_devices_arg())
 
 import argparse
 import platform
