@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 import numpy
 
 from oracles.interface import direction
-from oracles.surrogates import _interp
+from oracles import interp
 
 TABLE_IX = "anf_drev_table_ix_multifit.csv"
 
@@ -85,8 +85,8 @@ class Params(NamedTuple):
 
 
 def _pchip_np(m, key):
-    mc, _ = _interp.clamp(m, *MACH_RANGE, numpy)
-    return float(_interp.pchip(mc, MACH_NODES, _NODES[key], numpy))
+    mc, _ = interp.clamp(m, *MACH_RANGE, numpy)
+    return float(interp.pchip(mc, MACH_NODES, _NODES[key], numpy))
 
 
 def default_params() -> Params:
@@ -130,14 +130,14 @@ def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
         out_of_range a bool scalar, True when Mach is outside ``MACH_RANGE`` (then evaluated at
         the clamped Mach), non-finite, or alpha_t > ``ALPHA_T_MAX``.
     """
-    mach, off_mach = _interp.clamp(fc.mach, *MACH_RANGE, xp)
+    mach, off_mach = interp.clamp(fc.mach, *MACH_RANGE, xp)
     x = xp.asarray(MACH_NODES)
     # the five Table IX curves share their nodes: one (8, 5) PCHIP
     fields = ("C_X0", "C_Na", "C_ma", "C_mq", "C_lp")
     y = xp.stack([xp.asarray(getattr(params, k)) for k in fields], axis=1)
-    c = dict(zip(fields, _interp.pchip(mach, x, y, xp)))
+    c = dict(zip(fields, interp.pchip(mach, x, y, xp)))
     cxd2 = xp.asarray(params.C_Xd2)
-    c_xd2 = _interp.smoothstep(mach, CD_DELTA2[0][0], CD_DELTA2[1][0], cxd2[0], cxd2[1], xp)
+    c_xd2 = interp.smoothstep(mach, CD_DELTA2[0][0], CD_DELTA2[1][0], cxd2[0], cxd2[1], xp)
 
     v_V, w_V = direction(fc, v_air_B, xp)
     sin2_at = v_V * v_V + w_V * w_V

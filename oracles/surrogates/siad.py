@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 import numpy
 
 from oracles.interface import direction
-from oracles.surrogates import _interp
+from oracles import interp
 
 GAMMA = 1.4  #: ratio of specific heats of the range air
 MACH_RANGE = (1.5, 4.5)  #: stated validity of this synthetic model (shots spanned Mach 2-4)
@@ -96,7 +96,7 @@ def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
     Returns ``(C, out_of_range)``; out_of_range is True when Mach is outside ``MACH_RANGE``
     (evaluated at the clamped Mach), non-finite, or alpha_t > ``ALPHA_T_MAX``.
     """
-    mach, off_mach = _interp.clamp(fc.mach, *MACH_RANGE, xp)
+    mach, off_mach = interp.clamp(fc.mach, *MACH_RANGE, xp)
     p = Params(*(xp.asarray(v) for v in params))
     v_V, w_V = direction(fc, v_air_B, xp)
     s2 = v_V * v_V + w_V * w_V

@@ -18,7 +18,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from oracles.surrogates._interp import count_at_or_below
+from oracles.interp import count_at_or_below
 from sixdof_jax._checks import concrete_or_none, f64, vec3
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass
