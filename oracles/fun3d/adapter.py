@@ -31,7 +31,7 @@ import shutil
 
 import numpy as np
 
-from .mpi import failed_ranks
+from .communicator import failed_ranks
 
 __all__ = ["Fun3dAdapter", "Fun3dMissingError", "Fun3dApiError", "EXPECTED_API",
            "RESTART_SUFFIXES"]

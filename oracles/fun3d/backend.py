@@ -31,7 +31,7 @@ import numpy as np
 from ..interface import STATUS_OK, OracleReply
 from . import loads as _loads
 from .adapter import Fun3dAdapter
-from .mpi import failed_ranks, sum_over_ranks
+from .communicator import failed_ranks, sum_over_ranks
 from .request import substeps
 
 __all__ = ["Fun3dBackend", "Fun3dConfigError", "Fun3dSolverError", "Fun3dPeerError",

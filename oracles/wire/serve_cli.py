@@ -5,8 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 from pathlib import Path
 
+from ..fun3d import communicator, mpi
+from .backends import BACKENDS, SOLVER_BACKENDS, make_backend
 from .server import OracleServer
 
 __all__ = ["add_arguments", "run", "main"]
@@ -25,8 +28,6 @@ def _value(text: str):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The server's options (shared with ``sixdof serve``)."""
-    from .backends import BACKENDS
-
     p.add_argument("--oracle", required=True, choices=BACKENDS, help="the backend to serve")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=0, help="port (default 0: any free port)")
@@ -51,8 +52,6 @@ def _one_line(e) -> str:
 
 def run(args) -> int:
     """Serve until interrupted; prints ``sixdof-wire: listening on HOST:PORT`` when ready."""
-    from .backends import make_backend
-
     options = {}
     for item in args.set:
         key, sep, val = item.partition("=")
@@ -75,8 +74,6 @@ def run(args) -> int:
         if not token:
             print("error: the token file is empty", file=sys.stderr)
             return 2
-    from .backends import SOLVER_BACKENDS
-
     project = getattr(args, "project", None)
     max_sessions = args.max_sessions
     checkpoint_dir = args.checkpoint_dir
@@ -97,14 +94,12 @@ def run(args) -> int:
         return 2
     comm = None
     if args.oracle in SOLVER_BACKENDS:
-        from ..fun3d import mpi
-
         try:
-            comm = mpi.world()  # None: one process (no mpiexec, -n 1, or no mpi4py)
+            comm = communicator.world()  # None: one process (no mpiexec, -n 1, or no mpi4py)
         except RuntimeError as e:
             print(f"error: {_one_line(e)}", file=sys.stderr)
             return 2
-    elif (launched_size := _launched_size()) not in (None, 1):
+    elif (launched_size := communicator.launched_size()) not in (None, 1):
         print(f"error: --oracle {args.oracle} is one process, but this is one of "
               f"{launched_size} MPI ranks: run it without mpiexec (only "
               f"{', '.join(SOLVER_BACKENDS)} runs on several ranks)", file=sys.stderr)
@@ -116,12 +111,6 @@ def run(args) -> int:
     if comm is None:
         return _serve(args, make, token, checkpoint_dir, max_sessions)
     return _serve_ranks(args, comm, make, token, checkpoint_dir, max_sessions)
-
-
-def _launched_size():
-    from ..fun3d.mpi import launched_size
-
-    return launched_size()
 
 
 def _setup_error(e) -> str:
@@ -162,11 +151,7 @@ def _serve(args, make, token, checkpoint_dir, max_sessions) -> int:
 def _serve_ranks(args, comm, make, token, checkpoint_dir, max_sessions) -> int:
     """Under ``mpiexec -n N``: rank 0 serves, the others follow its broadcasts
     (``oracles/fun3d/mpi.py``)."""
-    import threading
-
-    from ..fun3d import mpi
-
-    ranks = mpi.Ranks(comm)
+    ranks = communicator.Ranks(comm)
     try:  # every rank checks its setup before rank 0 listens
         make()
         err = None
