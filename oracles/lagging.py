@@ -20,6 +20,7 @@ import numpy as np
 
 from .interface import STATUS_OK, OracleReply, OracleRequest
 from .jacobian import central_difference_jacobian
+from .wire.faults import InjectRawReply
 
 __all__ = ["LaggingOracle", "FAIL_MODES"]
 
@@ -74,8 +75,6 @@ class LaggingOracle:
         if self.fail_mode == "raise":
             raise RuntimeError(f"lagging backend: injected solver failure at step {step}")
         if self.fail_mode == "garbage":
-            from .wire.server import InjectRawReply
-
             raise InjectRawReply(b"\x00\x00\x00\x0cnot json at all" + bytes(range(7)))
         return self.fail_mode
 

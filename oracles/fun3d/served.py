@@ -1,6 +1,6 @@
 """FUN3D as a served backend: ``sixdof serve --oracle fun3d --project DIR`` (docs/fun3d.md).
 
-The socket server (``oracles/wire/server.py``) makes one backend object per session and calls
+The socket server (``oracles/wire/server/``) makes one backend object per session and calls
 ``init(config)``, ``evaluate(request)``, ``checkpoint(path)``, ``restore(path)`` and ``close()``
 (``oracles/wire/backends.py``). :class:`ServedFun3d` maps them onto
 :class:`~oracles.fun3d.backend.Fun3dBackend`:

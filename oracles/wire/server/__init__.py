@@ -1,8 +1,9 @@
 """The oracle server: serves a backend over the wire protocol (``docs/wire.md``).
 
-``python -m oracles.wire.server --oracle anf|siad|lagging|fun3d [--project DIR] [--host H] [--port P]
-[--token-file F]``
-(also ``sixdof serve``). numpy + standard library only, so it runs in a flow solver's Python.
+``python -m oracles.wire.server --oracle anf|siad|lagging|fun3d [--project DIR] [--host H]
+[--port P] [--token-file F]``
+(also ``sixdof serve``; the options: :mod:`oracles.wire.serve_cli`, which this package's
+``__main__`` runs). numpy + standard library only, so it runs in a flow solver's Python.
 
 * Binds to loopback by default; a non-loopback bind needs a token, checked in the handshake with
   ``hmac.compare_digest``.
@@ -32,24 +33,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..interface import FLIGHT_CONDITION_FIELDS, FlightCondition, OracleReply, OracleRequest
-from . import protocol as P
+from ...interface import FLIGHT_CONDITION_FIELDS, FlightCondition, OracleReply, OracleRequest
+from .. import protocol as P
+from ..faults import InjectRawReply
 
-__all__ = ["OracleServer", "InjectRawReply", "is_loopback", "main"]
+__all__ = ["OracleServer", "is_loopback"]
 
 _TAG = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 # a coupled step sends ~20 pose arrays; the largest is sub_T_nd (k, 4, 4): 1024 numbers fit
 # k <= 64 substeps per step and keep a step frame under ~0.5 MiB
 _MAX_POSE_KEYS, _MAX_POSE_SIZE = 32, 1024
 _MAX_ERRORS_PER_CONNECTION = 1000
-
-
-class InjectRawReply(Exception):
-    """Raised by a fault-injection backend: the server sends ``data`` raw instead of a reply."""
-
-    def __init__(self, data: bytes):
-        super().__init__("raw reply")
-        self.data = bytes(data)
 
 
 def is_loopback(host: str) -> bool:
@@ -127,7 +121,8 @@ class OracleServer:
         self.factory, self.name, self.token = factory, name, token
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
         self.max_connections, self.max_sessions = max_connections, max_sessions
-        self.idle_timeout, self.frame_timeout, self.cache_size = idle_timeout, frame_timeout, cache_size
+        self.idle_timeout, self.frame_timeout = idle_timeout, frame_timeout
+        self.cache_size = cache_size
         self._log = log or (lambda *a: print(*a, file=sys.stderr, flush=True))
         self._lock = threading.Lock()
         self._n_conn = self._n_sessions = 0
@@ -367,7 +362,8 @@ class OracleServer:
                 reply = OracleReply(*reply) if isinstance(reply, tuple) else OracleReply(C=reply)
             C = np.asarray(reply.C, dtype=float).reshape(-1)
             if C.shape != (6,):
-                raise ValueError(f"backend returned coefficients of shape {C.shape}; expected (6,)")
+                raise ValueError(f"backend returned coefficients of shape {C.shape}; "
+                                 "expected (6,)")
             out = {"type": "step", "step": req.step, "C": C.tolist(),
                    "status": int(reply.status), "diagnostics": _jsonable(reply.diagnostics or {})}
         except InjectRawReply:
@@ -390,7 +386,8 @@ class OracleServer:
         except Exception as e:  # noqa: BLE001
             raise P.ProtocolError("backend", f"backend jacobian failed at step {req.step}: {e}")
         if J.shape != (6, len(FLIGHT_CONDITION_FIELDS)):
-            raise P.ProtocolError("backend", f"backend jacobian has shape {J.shape}; expected (6, 12)")
+            raise P.ProtocolError("backend", f"backend jacobian has shape {J.shape}; "
+                                             "expected (6, 12)")
         return J.tolist()
 
     def _step(self, msg, s: _Session):
@@ -473,13 +470,3 @@ class OracleServer:
             s.cache[s.last] = meta["entry"]
         return {"type": "restore", "tag": tag, "step": s.last}
 
-
-def main(argv=None) -> int:
-    """``python -m oracles.wire.server`` (the options: :mod:`oracles.wire.serve_cli`)."""
-    from .serve_cli import main as _main
-
-    return _main(argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
