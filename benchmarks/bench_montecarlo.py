@@ -2,7 +2,7 @@
 
 Prints one table, all measured in the same run:
 
-* the runner (:func:`sixdof_jax.batch.montecarlo.run`, in memory): ``--samples`` dispersed
+* the runner (:func:`sixdof_jax.montecarlo.run`, in memory): ``--samples`` dispersed
   trajectories (the SIAD surrogate's default uncertainties, initial rates and attitude),
   chunked to ``--memory-gb``, compile included, then again warm;
 * a Python loop over single jitted trajectories (``propagate`` of one dispersed sample at a
@@ -37,8 +37,8 @@ import jax
 import numpy as np
 
 import sixdof_jax as sj
+from sixdof_jax import montecarlo as mc
 from sixdof_jax.batch import dispersions as D
-from sixdof_jax.batch import montecarlo as mc
 from sixdof_jax.core.integrate import propagate
 
 

@@ -75,7 +75,7 @@ def main(args) -> int:
              f"(docs/montecarlo.md)")
         return 2
 
-    from sixdof_jax.batch import montecarlo as mc
+    from sixdof_jax import montecarlo as mc
 
     wall0 = time.perf_counter()
     try:

@@ -1,14 +1,14 @@
 """Monte Carlo chunks on a Dask distributed cluster (the optional ``.[dask]`` extra).
 
-The client (:func:`sixdof_jax.batch.montecarlo.run` with ``scheduler=``) submits one task per
+The client (:func:`sixdof_jax.montecarlo.run` with ``scheduler=``) submits one task per
 missing chunk; a task is :func:`chunk_task` with plain data only: the case file's path, the
 dispersions as JSON-able dicts, the seed and the sample range. Each worker process loads the
 case, compiles the chunk program once (cached per process) and returns the chunk's arrays; the
 client writes each chunk file as its task completes. Sample ``i`` depends only on
 ``(seed, i)`` and the chunk size is the client's, so the results are those of a local run.
 
-Workers need what a local run needs (``docs/montecarlo.md``): this package importable (its
-import switches on ``jax_enable_x64``), the case file at the same path, and, to use several
+Workers need what a local run needs (``docs/montecarlo.md``): this package importable (the
+task itself switches on ``jax_enable_x64``), the case file at the same path, and, to use several
 cores per worker, ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` in the worker's
 environment before it starts (or one single-threaded worker per core).
 
@@ -19,7 +19,10 @@ address others can reach. Nothing here unpickles a file.
 
 from __future__ import annotations
 
-from sixdof_jax.batch import montecarlo as _mc
+import jax
+
+from sixdof_jax.io import load_case
+from sixdof_jax.montecarlo.chunks import dispersions_from_json, run_chunk, spec_json
 
 __all__ = ["chunk_task", "run_chunks_dask"]
 
@@ -30,16 +33,14 @@ def chunk_task(case_ref, spec: list[dict], seed: int, start: int, stop: int, siz
     """One chunk on a worker: ``case_ref`` is a case file path or a shipped case name.
 
     Returns:
-        The chunk's ``{column: array}`` (:func:`sixdof_jax.batch.montecarlo.run_chunk`).
+        The chunk's ``{column: array}`` (:func:`sixdof_jax.montecarlo.chunks.run_chunk`).
     """
-    import sixdof_jax  # noqa: F401  (x64 on the worker)
-    from sixdof_jax.io import load_case
-
+    jax.config.update("jax_enable_x64", True)  # a worker is a process of its own
     case = _CASES.get(case_ref)
     if case is None:
         _CASES.clear()
         case = _CASES[case_ref] = load_case(case_ref)
-    return _mc.run_chunk(case, _mc.dispersions_from_json(spec), seed, start, stop, size=size)
+    return run_chunk(case, dispersions_from_json(spec), seed, start, stop, size=size)
 
 
 def run_chunks_dask(scheduler, case, dispersions, seed, bounds, todo, size, finished, *,
@@ -65,7 +66,7 @@ def run_chunks_dask(scheduler, case, dispersions, seed, bounds, todo, size, fini
     if case.path is None:
         raise ValueError("a Dask run needs a case loaded from a file (workers load it from "
                          "case.path); save the case as TOML first")
-    spec = _mc.spec_json(dispersions)
+    spec = spec_json(dispersions)
     own = not isinstance(scheduler, Client)
     client = Client(scheduler, timeout=timeout_s or "30s") if own else scheduler
     try:

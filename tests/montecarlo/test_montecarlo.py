@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 
 import sixdof_jax as sj
+from sixdof_jax import montecarlo as mc
 from sixdof_jax._pytree import pytree_dataclass
 from sixdof_jax.aero.base import ok as _ok
 from sixdof_jax.batch import dispersions as D
-from sixdof_jax.batch import montecarlo as mc
 from sixdof_jax.core.integrate import propagate
+from sixdof_jax.montecarlo import runner
 from tests.batch.test_dispersions import FLAT_DROP, _toml
 
 G0 = 9.80665
@@ -81,7 +82,7 @@ def test_batch_equals_loop_and_a_bad_sample_is_flagged_alone():
         assert int(tr.status) == int(row["status"][i])
         if bad[i]:
             continue
-        assert tr.event == "ground_impact"
+        assert tr.event == sj.GROUND_IMPACT
         np.testing.assert_allclose(row["impact_t_s"][i], float(tr.t_event), rtol=1e-13)
         np.testing.assert_allclose([row["impact_north_m"][i], row["impact_east_m"][i]],
                                    np.asarray(tr.x_event.r_I[:2]), rtol=1e-12, atol=1e-9)
@@ -136,14 +137,14 @@ def test_chunk_sizes_give_the_same_samples(drop_case):
 def test_stream_to_disk_interrupt_and_resume(drop_case, tmp_path, monkeypatch):
     full = mc.run(drop_case, DROP_DISP, n_samples=12, seed=3, chunk=5, progress=False).table
     out = tmp_path / "mc"
-    real = mc.run_chunk
+    real = runner.run_chunk  # the name the runner calls
 
     def dies_on_the_third(case, disp, seed, start, stop, **kw):
         if start >= 10:
             raise KeyboardInterrupt
         return real(case, disp, seed, start, stop, **kw)
 
-    monkeypatch.setattr(mc, "run_chunk", dies_on_the_third)
+    monkeypatch.setattr(runner, "run_chunk", dies_on_the_third)
     with pytest.raises(KeyboardInterrupt):
         mc.run(drop_case, DROP_DISP, n_samples=12, seed=3, chunk=5, out_dir=out,
                progress=False)
@@ -157,7 +158,7 @@ def test_stream_to_disk_interrupt_and_resume(drop_case, tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="seed"):
         mc.run(drop_case, DROP_DISP, n_samples=12, seed=4, chunk=5, out_dir=out,
                resume=True, progress=False)
-    monkeypatch.setattr(mc, "run_chunk", real)
+    monkeypatch.setattr(runner, "run_chunk", real)
     res = mc.run(drop_case, DROP_DISP, n_samples=12, seed=3, chunk=5, out_dir=out,
                  resume=True, progress=False, plots=True)
     for k in full:
@@ -209,8 +210,9 @@ def test_two_host_devices_give_the_one_device_results(drop_case, tmp_path):
         import sys
         sys.path.insert(0, {str(ROOT)!r})
         import jax, numpy as np
+        jax.config.update("jax_enable_x64", True)
         import sixdof_jax as sj
-        from sixdof_jax.batch import montecarlo as mc
+        from sixdof_jax import montecarlo as mc
         from sixdof_jax.batch.dispersions import load_dispersions
         assert len(jax.devices()) == 2
         case = sj.load_case({str(drop_case.path)!r})

@@ -23,8 +23,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax.core.events import GROUND_IMPACT, NONFINITE, ORACLE_FAILED
-from sixdof_jax.core.state import R_IB, euler_rel, v_rel_E
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.core.state import R_IB
+from sixdof_jax.env.kinematics import euler_rel, v_rel_E
+from sixdof_jax.core.airdata import air_data
 from sixdof_jax.env.planet import R_EI, R_VE, ecef_to_geodetic
 
 __all__ = ["OUTCOMES", "outcomes", "statistics", "ellipse", "PERCENTILES", "PROBABILITIES"]
