@@ -1,6 +1,6 @@
 """Tests for the FUN3D backend (oracles/fun3d) against the fake ``fun3d`` in tests/fake_fun3d.
 
-References: the frame chain (``sixdof_jax.cfd.frames.cfd_pose`` of the interpolated substep
+References: the frame chain (``sixdof_jax.env.frames.cfd_pose`` of the interpolated substep
 states, computed here from the trajectory's own states) for the transforms; a force and moment
 sum worked by hand for the load integration; an uninterrupted run of the same requests for the
 resume; the call sequence FUN3D's Python drivers use (docs/design.md section 5) for the order.
@@ -136,9 +136,9 @@ def test_coefficients_from_known_nodal_forces_by_hand(tmp_path, fake):
 
 
 def test_oracle_loads_match_the_jax_side_integration(tmp_path, fake):
-    """oracles/fun3d/loads.py agrees with sixdof_jax.cfd.frames on random nodes."""
+    """oracles/fun3d/loads.py agrees with sixdof_jax.env.frames on random nodes."""
     from oracles.fun3d import loads as L
-    from sixdof_jax.cfd import frames as fr
+    from sixdof_jax.env import frames as fr
 
     rng = np.random.default_rng(3)
     x, f, c = rng.normal(size=(20, 3)), rng.normal(size=(20, 3)), rng.normal(size=3)
