@@ -30,7 +30,7 @@ import jax.numpy as jnp
 from oracles.interface import direction
 
 from sixdof_jax._pytree import pytree_dataclass
-from sixdof_jax.aero.base import STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
+from sixdof_jax.aero.base import STATUS_OK, STATUS_OUT_OF_RANGE, Aero, AeroResult
 
 __all__ = ["Aeroballistic", "AEROBALLISTIC_KEYS"]
 
@@ -63,7 +63,7 @@ def _interp_short(x, xp, fp):
 
 
 @pytree_dataclass
-class Aeroballistic:
+class Aeroballistic(Aero):
     """Linear aeroballistic coefficients (module docstring); every field is a leaf.
 
     Attributes:

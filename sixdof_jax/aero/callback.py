@@ -7,8 +7,10 @@ an :class:`~oracles.interface.OracleRequest` to a Python oracle object through
 * **Failures**: an oracle that raises, or returns a malformed or non-finite reply, gives a
   *failed step* (status ``STATUS_FAILED``, NaN coefficients): the run ends with the
   ``oracle_failed`` event and keeps every accepted step. The error (exception type and message,
-  step index, time) is kept on the Python side: :func:`oracle_errors` returns it for every
-  ``Callback`` of a model's aero tree.
+  step index, time) is kept on the Python side, in the Callback's own
+  :class:`~sixdof_jax.aero.errors.OracleErrorLog` (no global registry; who shares a log: that
+  module's docstring): :func:`oracle_errors` returns the records of every ``Callback`` of a
+  model's aero tree, :func:`clear_oracle_errors` forgets them.
 * **vmap**: ``vmap_method="sequential"`` (default): under ``jax.vmap`` the oracle is called once
   per batch member, in order, with unbatched values; the only safe choice for an oracle that is
   a single process (a CFD solver). ``"expand_dims"`` / ``"broadcast_all"`` call the oracle once
@@ -33,94 +35,74 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import threading
-import weakref
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
-from oracles.interface import FLIGHT_CONDITION_FIELDS, STATUS_FAILED, FlightCondition, OracleReply, OracleRequest
+from oracles.interface import (FLIGHT_CONDITION_FIELDS, STATUS_FAILED, FlightCondition,
+                               OracleReply, OracleRequest)
 from oracles.jacobian import central_difference_jacobian
 
-from sixdof_jax.aero.base import AeroContext, AeroResult
+from sixdof_jax.aero.base import Aero, AeroContext, AeroResult, walk
+from sixdof_jax.aero.errors import OracleError, OracleErrorLog
 
-__all__ = ["Callback", "VMAP_METHODS", "OracleError", "oracle_errors", "clear_oracle_errors"]
+__all__ = ["Callback", "VMAP_METHODS", "OracleError", "OracleErrorLog", "callbacks",
+           "oracle_errors", "clear_oracle_errors"]
 
 VMAP_METHODS = ("sequential", "expand_dims", "broadcast_all")
 JACOBIANS = ("auto", "oracle", "fd", "none")
 _N_FC = len(FLIGHT_CONDITION_FIELDS)
-_MAX_ERRORS = 32  # per oracle: the first failure matters, later ones are usually its echo
 
 
 # ---------------------------------------------------------------------------------------------
-# the error record
+# the error logs of a tree
 
 
-class OracleError(NamedTuple):
-    """One failure of an oracle call, as the bridge caught it."""
-
-    step: int  #: the step index of the request
-    t: float  #: its time [s]
-    type: str  #: exception class name
-    message: str
-
-    def __str__(self) -> str:
-        return f"oracle failed at step {self.step} (t = {self.t:.6g} s): {self.type}: {self.message}"
+def callbacks(aero) -> list:
+    """Every :class:`Callback` in the aero tree ``aero`` (:func:`~sixdof_jax.aero.base.walk`)."""
+    return [m for m in walk(aero) if isinstance(m, Callback)]
 
 
-_ERRORS: dict[int, list] = {}
-_ERRORS_LOCK = threading.Lock()
-
-
-def _record(oracle, step, t, exc: BaseException) -> None:
-    key = id(oracle)
-    with _ERRORS_LOCK:
-        if key not in _ERRORS:
-            _ERRORS[key] = []
-            try:  # drop the record with the oracle (weakly keyed where the object allows it)
-                weakref.finalize(oracle, _ERRORS.pop, key, None)
-            except TypeError:
-                pass
-        errs = _ERRORS[key]
-        if len(errs) < _MAX_ERRORS:
-            # the oracle's own step numbering (a chunked coupled run offsets the local index)
-            step = int(step) + int(getattr(oracle, "step_offset", 0) or 0)
-            errs.append(OracleError(step, float(t), type(exc).__name__, str(exc)))
-
-
-def _oracles_in(obj) -> list:
-    from sixdof_jax.aero.tree import callbacks
-
-    if hasattr(obj, "aero"):
-        obj = obj.aero
-    if isinstance(obj, Callback) or hasattr(obj, "terms"):
-        return [cb.oracle for cb in callbacks(obj)]
-    return [obj]
+def _logs(obj) -> list[OracleErrorLog]:
+    """The distinct error logs of the Callbacks of a model, an aero tree or a Callback."""
+    aero = getattr(obj, "aero", obj)  # a Model holds its tree as .aero
+    if not isinstance(aero, Aero) and callable(getattr(aero, "evaluate", None)):
+        raise TypeError(
+            f"{type(aero).__name__} is an oracle object: its failures are kept by the Callback "
+            f"that calls it; pass that Callback, its aero tree or the model")
+    logs, seen = [], set()
+    for cb in callbacks(aero):
+        if id(cb.error_log) not in seen:  # copies of a Callback share one log
+            seen.add(id(cb.error_log))
+            logs.append(cb.error_log)
+    return logs
 
 
 def oracle_errors(obj) -> list[OracleError]:
-    """The recorded failures of the oracles of ``obj``, oldest first.
+    """The recorded failures of the Callbacks of ``obj``, each log oldest first, the logs in
+    tree order (depth first).
 
     Arguments:
-        obj: a :class:`~sixdof_jax.core.model.Model`, an aero model (a ``Callback`` anywhere in
-            a tree of ``Sum``) or an oracle object.
+        obj: a :class:`~sixdof_jax.core.model.Model`, an aero model tree (a ``Callback``
+            anywhere in ``Sum``s and wrappers) or a ``Callback``.
 
     Returns:
         A list of :class:`OracleError` (empty when nothing failed since the last
         :func:`clear_oracle_errors`).
+
+    Raises:
+        TypeError: ``obj`` is an oracle object (its failures are kept by its Callback).
     """
-    with _ERRORS_LOCK:
-        return [e for o in _oracles_in(obj) for e in _ERRORS.get(id(o), [])]
+    return [e for log in _logs(obj) for e in log.errors()]
 
 
 def clear_oracle_errors(obj) -> None:
-    """Forget the recorded failures of the oracles of ``obj`` (as for :func:`oracle_errors`)."""
-    with _ERRORS_LOCK:
-        for o in _oracles_in(obj):
-            _ERRORS.pop(id(o), None)
+    """Forget the recorded failures of the Callbacks of ``obj`` (as for :func:`oracle_errors`)."""
+    for log in _logs(obj):
+        log.clear()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -143,7 +125,7 @@ class _Identity:
 
 
 @dataclasses.dataclass(frozen=True)
-class Callback:
+class Callback(Aero):
     """Aero model that asks a numpy oracle object through ``jax.pure_callback``.
 
     Attributes:
@@ -155,8 +137,15 @@ class Callback:
             raises).
         fd_rel_step: finite-difference step, relative to ``1 + |x_j|``.
         vmap_method: how ``jax.vmap`` calls the oracle (module docstring).
-        frame_reference: a :class:`sixdof_jax.cfd.frames.FrameReference` to send the CFD pose
+        frame_reference: a :class:`sixdof_jax.env.frames.FrameReference` to send the CFD pose
             with each request, or ``None``.
+        error_log: the :class:`~sixdof_jax.aero.errors.OracleErrorLog` the failures of this
+            Callback are kept in (a fresh one by default; copies of the Callback share it).
+            Static, compared by identity. Read it with :func:`oracle_errors`.
+        stateless: the oracle's ``stateless`` flag (a property): False only where the oracle
+            declares ``stateless = False``, and then the standard RK4 scheme is refused.
+            Finite differences are stricter: they need the oracle to declare
+            ``stateless = True``.
 
     Raises:
         TypeError: the oracle has no ``evaluate``.
@@ -169,6 +158,11 @@ class Callback:
     fd_rel_step: float = 1e-6
     vmap_method: str = "sequential"
     frame_reference: Any = None
+    error_log: OracleErrorLog = dataclasses.field(default_factory=OracleErrorLog, repr=False)
+
+    @property
+    def stateless(self) -> bool:
+        return getattr(self.oracle, "stateless", True) is not False
 
     def __post_init__(self):
         if not callable(getattr(self.oracle, "evaluate", None)):
@@ -189,23 +183,25 @@ class Callback:
         fc_vec = jnp.stack([jnp.asarray(v, dtype=float) for v in fc])
         pose = {} if ctx.pose is None else {k: jnp.asarray(v, float)
                                              for k, v in ctx.pose._asdict().items()}
-        call = _build_call(self.oracle, self.jacobian, self.fd_rel_step, self.vmap_method,
-                           {k: np.shape(v) for k, v in pose.items()})
+        call = _build_call(self.oracle, self.error_log, self.jacobian, self.fd_rel_step,
+                           self.vmap_method, {k: np.shape(v) for k, v in pose.items()})
         out = call(fc_vec, jnp.asarray(ctx.t, float), jnp.asarray(ctx.step, jnp.int32),
                    jnp.asarray(ctx.dt, float), pose)
         return AeroResult(C=out[:6], status=out[6].astype(jnp.int32))
 
 
 def _flatten(cb):
+    # the log is static and compared by identity: a program traced for one Callback writes to
+    # its log only, and is not reused for another Callback of the same oracle
     return (cb.frame_reference,), (_Identity(cb.oracle), cb.jacobian, cb.fd_rel_step,
-                                    cb.vmap_method)
+                                    cb.vmap_method, cb.error_log)
 
 
 def _unflatten(aux, children):
-    ident, jac, fd, vm = aux
+    ident, jac, fd, vm, log = aux
     obj = object.__new__(Callback)
     for k, v in (("oracle", ident.obj), ("jacobian", jac), ("fd_rel_step", fd),
-                 ("vmap_method", vm), ("frame_reference", children[0])):
+                 ("vmap_method", vm), ("frame_reference", children[0]), ("error_log", log)):
         object.__setattr__(obj, k, v)
     return obj
 
@@ -265,14 +261,15 @@ def _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape):
     n = math.prod(bshape)
     fc = np.broadcast_to(np.asarray(fc_vec, float), bshape + (_N_FC,)).reshape(n, _N_FC)
     t, step, dt = (np.broadcast_to(np.asarray(a), bshape).reshape(n) for a in (t, step, dt))
-    pose = {k: np.broadcast_to(np.asarray(v), bshape + pose_shapes[k]).reshape((n,) + pose_shapes[k])
-            for k, v in pose.items()}
+    pose = {k: np.broadcast_to(np.asarray(v), bshape + pose_shapes[k])
+            .reshape((n,) + pose_shapes[k]) for k, v in pose.items()}
     return n, fc, t, step, dt, pose
 
 
-def _build_call(oracle, jacobian: str, fd_rel_step: float, vmap_method: str, pose_shapes: dict):
-    """The custom-JVP callback function for one oracle and settings (built per trace: nothing
-    global keeps the oracle alive beyond JAX's own compilation cache)."""
+def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
+                vmap_method: str, pose_shapes: dict):
+    """The custom-JVP callback function for one oracle, its error log and settings (built per
+    trace: nothing global keeps the oracle alive beyond JAX's own compilation cache)."""
     batched_mode = vmap_method != "sequential"
     has_jac = callable(getattr(oracle, "jacobian", None))
     oracle_wrt = tuple(getattr(oracle, "jacobian_wrt", ("fc",))) if has_jac else ()
@@ -282,7 +279,7 @@ def _build_call(oracle, jacobian: str, fd_rel_step: float, vmap_method: str, pos
         try:
             return _reply_vector(oracle.evaluate(_request(fc_vec, t, step, dt, pose)))
         except Exception as e:  # noqa: BLE001 - any oracle failure is a failed step
-            _record(oracle, np.asarray(step).item(), np.asarray(t).item(), e)
+            log.record(oracle, np.asarray(step).item(), np.asarray(t).item(), e)
             return _failed()
 
     def host_evaluate(fc_vec, t, step, dt, pose):
@@ -297,7 +294,7 @@ def _build_call(oracle, jacobian: str, fd_rel_step: float, vmap_method: str, pos
         try:
             return _reply_vector(oracle.evaluate(req), n).reshape(bshape + (7,))
         except Exception as e:  # noqa: BLE001
-            _record(oracle, int(sb.min()) if n else -1, float(tb.min()) if n else math.nan, e)
+            log.record(oracle, int(sb.min()) if n else -1, float(tb.min()) if n else math.nan, e)
             return _failed(bshape)
 
     def jac_one(fc_vec, t, step, dt, pose, groups, sources):

@@ -17,13 +17,13 @@ import jax.numpy as jnp
 
 from oracles import jets as _nozzle
 from sixdof_jax._pytree import pytree_dataclass
-from sixdof_jax.aero.base import AeroResult
+from sixdof_jax.aero.base import Aero, AeroResult
 
 __all__ = ["JetInteraction"]
 
 
 @pytree_dataclass
-class JetInteraction:
+class JetInteraction(Aero):
     """Inner aero model plus a surrogate jet-interaction load.
 
     Attributes:
@@ -39,6 +39,9 @@ class JetInteraction:
     K_M: jax.Array
     S_m2: jax.Array
     L_axes_m: jax.Array
+
+    def children(self) -> tuple:
+        return (self.inner,)
 
     def __call__(self, fc, ctx) -> AeroResult:
         res = self.inner(fc, ctx)

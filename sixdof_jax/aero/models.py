@@ -15,13 +15,13 @@ import jax.numpy as jnp
 
 from oracles.interface import FlightCondition
 from sixdof_jax._pytree import pytree_dataclass
-from sixdof_jax.aero.base import AeroContext, AeroResult, ok
+from sixdof_jax.aero.base import Aero, AeroContext, AeroResult, ok
 
 __all__ = ["NoAero", "BodyCoefficients", "DragCoefficient", "DampingDerivatives", "Sum"]
 
 
 @pytree_dataclass
-class NoAero:
+class NoAero(Aero):
     """No aerodynamic loads."""
 
     def __call__(self, fc: FlightCondition, ctx: AeroContext) -> AeroResult:
@@ -29,7 +29,7 @@ class NoAero:
 
 
 @pytree_dataclass
-class BodyCoefficients:
+class BodyCoefficients(Aero):
     """Constant body-axis coefficients ``C = (C_A, C_Y, C_N, C_LL, C_M, C_LN)``."""
 
     C: jax.Array
@@ -39,7 +39,7 @@ class BodyCoefficients:
 
 
 @pytree_dataclass
-class DragCoefficient:
+class DragCoefficient(Aero):
     """Drag ``D = Q S C_D`` opposite the air-relative velocity, in body axes.
 
     With ``u/V = cos α cos β``, ``v/V = sin β``, ``w/V = sin α cos β``:
@@ -57,7 +57,7 @@ class DragCoefficient:
 
 
 @pytree_dataclass
-class DampingDerivatives:
+class DampingDerivatives(Aero):
     """Rate damping ``C_LL = C_lp p̂``, ``C_M = C_mq q̂``, ``C_LN = C_nr r̂`` (NESC brick).
 
     The rates are normalized as in the NESC check cases, ``p̂ = p b/(2V)``,
@@ -76,10 +76,13 @@ class DampingDerivatives:
 
 
 @pytree_dataclass
-class Sum:
+class Sum(Aero):
     """Sum of the coefficients of several models; the worst status wins."""
 
     terms: tuple
+
+    def children(self) -> tuple:
+        return tuple(self.terms)
 
     def __call__(self, fc, ctx):
         results = [m(fc, ctx) for m in self.terms]

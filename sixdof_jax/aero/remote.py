@@ -78,8 +78,9 @@ class RemoteOracle:
         stateless = bool(self.client.hello.get("stateless", False))
         if hasattr(self, "stateless") and stateless != self.stateless:
             self.client.close()
-            raise ValueError(f"{address}: its backend is {'stateless' if stateless else 'stateful'}"
-                             f", unlike the server this oracle was made for")
+            kind = "stateless" if stateless else "stateful"
+            raise ValueError(f"{address}: its backend is {kind}, unlike the server this oracle "
+                             f"was made for")
         self.url = self.client.url
         self.stateless = stateless
         self._has_jacobian = bool(self.client.hello.get("jacobian", False)) and not stateless

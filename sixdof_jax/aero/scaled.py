@@ -19,13 +19,14 @@ from __future__ import annotations
 from typing import Any
 
 from sixdof_jax._pytree import pytree_dataclass
+from sixdof_jax.aero.base import Aero
 from sixdof_jax.aero.surrogate import Surrogate
 
 __all__ = ["ScaledSurrogate"]
 
 
 @pytree_dataclass
-class ScaledSurrogate:
+class ScaledSurrogate(Aero):
     """A :class:`Surrogate` with a scale factor per ``Params`` field.
 
     Attributes:
@@ -35,6 +36,9 @@ class ScaledSurrogate:
 
     surrogate: Surrogate
     scales: dict[str, Any]
+
+    def children(self) -> tuple:
+        return (self.surrogate,)
 
     def __call__(self, fc, ctx):
         p = self.surrogate.params

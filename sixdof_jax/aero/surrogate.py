@@ -6,14 +6,15 @@ from typing import Any
 
 import jax.numpy as jnp
 
+from oracles.surrogates import SURROGATES
 from sixdof_jax._pytree import pytree_dataclass, static
-from sixdof_jax.aero.base import STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
+from sixdof_jax.aero.base import STATUS_OK, STATUS_OUT_OF_RANGE, Aero, AeroResult
 
 __all__ = ["Surrogate"]
 
 
 @pytree_dataclass
-class Surrogate:
+class Surrogate(Aero):
     """A surrogate from :mod:`oracles.surrogates` (``"anf"``, ``"siad"``) run natively in JAX.
 
     ``params`` is the surrogate's ``Params`` NamedTuple: an array pytree, so one can
@@ -24,8 +25,6 @@ class Surrogate:
     name: str = static("anf")
 
     def __call__(self, fc, ctx):
-        from oracles.surrogates import SURROGATES
-
         # the velocity components when the propagator passes them: v/V, w/V without the
         # trigonometry of alpha and beta (oracles.interface.direction)
         C, out_of_range = SURROGATES[self.name].coefficients(
@@ -35,8 +34,6 @@ class Surrogate:
 
     @classmethod
     def default(cls, name: str) -> "Surrogate":
-        from oracles.surrogates import SURROGATES
-
         if name not in SURROGATES:
             raise ValueError(f"surrogate {name!r} is not one of {tuple(SURROGATES)}")
         return cls(params=SURROGATES[name].default_params(), name=name)

@@ -20,11 +20,13 @@ import pytest
 
 import sixdof_jax  # noqa: F401  (x64)
 from oracles.interface import FlightCondition, OracleReply
+from sixdof_jax.core.events import Event
 from sixdof_jax.aero import AeroContext, NoAero, Sum
 from sixdof_jax.aero.callback import Callback, clear_oracle_errors, oracle_errors
 from sixdof_jax.core.eom import aero_coefficients
-from sixdof_jax.core.integrate import propagate, rk4_step
-from sixdof_jax.core.state import initial_state
+from sixdof_jax.core.integrate import propagate
+from sixdof_jax.core.rk4 import rk4_step
+from sixdof_jax.env.kinematics import initial_state
 from tests.helpers import flat_model
 
 FC0 = (2.0, 0.01, 0.002, 0.0102, 2.8e5, 1.225, 340.3, 680.6, 1.4e6, 0.0, 0.001, 0.0)
@@ -98,7 +100,7 @@ def test_raising_oracle_ends_run_with_oracle_failed_and_keeps_accepted_steps():
     model = flat_model(Callback(oracle))
     x0 = _x0()
     tr = jax.block_until_ready(propagate(model, x0, dt=1e-3, n_steps=8, stop_alt_m=None))
-    assert tr.event == "oracle_failed"
+    assert tr.event == Event.ORACLE_FAILED
     assert int(tr.n_steps) == 4
     assert np.asarray(tr.valid).tolist() == [True] * 5 + [False] * 3 + [True]
     assert np.all(np.isfinite(np.asarray(tr.x_end.r_I)))
@@ -251,7 +253,7 @@ class PoseRecorder(TimeDependent):
 
 
 def test_stateful_guard_and_frame_reference_found_inside_sum():
-    from sixdof_jax.cfd.frames import make_reference
+    from sixdof_jax.env.frames import make_reference
 
     oracle = PoseRecorder()
     x0 = _x0()

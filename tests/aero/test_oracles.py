@@ -24,6 +24,7 @@ import pytest
 import sixdof_jax  # noqa: F401  (x64)
 from oracles.interface import FlightCondition, OracleReply
 from oracles.surrogate_oracle import SurrogateOracle
+from sixdof_jax.core.events import Event
 from sixdof_jax.aero import AeroContext, Surrogate
 from sixdof_jax.aero.callback import Callback
 from sixdof_jax.io import load_case
@@ -63,13 +64,14 @@ def _leaf_rel_err(xa: State, xb: State) -> float:
     return max(errs)
 
 
-#: one oracle object per surrogate for the whole module: the bridge keys its compiled program
-#: on the oracle's identity, so sharing them saves a compile per run (they are stateless).
-ORACLES = {"anf": SurrogateOracle("anf"), "siad": SurrogateOracle("siad")}
+#: one Callback per surrogate for the whole module: a compiled program is keyed on the
+#: Callback's oracle and error log (both by identity, sixdof_jax/aero/errors.py), so sharing
+#: them saves a compile per run (the oracles are stateless).
+CALLBACKS = {"anf": Callback(SurrogateOracle("anf")), "siad": Callback(SurrogateOracle("siad"))}
 
 
-def _callback(case, **kw):
-    return Callback(ORACLES[case.model.aero.name], **kw)
+def _callback(case):
+    return CALLBACKS[case.model.aero.name]
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +95,7 @@ def siad_case():
 
 def test_anf_native_and_callback_agree_to_roundoff(anf_case, anf_native):
     tr_cb = _run(_with_aero(anf_case, _callback(anf_case)), anf_case.x0, anf_case)
-    assert anf_native.event == tr_cb.event == "completed"
+    assert anf_native.event == tr_cb.event == Event.COMPLETED
     assert int(tr_cb.n_steps) == anf_case.n_steps == 200
     err = _leaf_rel_err(anf_native.x, tr_cb.x)
     assert err <= ROUNDOFF_REL, err
@@ -104,7 +106,7 @@ def test_siad_segment_native_and_callback_agree_to_roundoff(siad_case):
     n = 200  # 3 ms: rates of 6100 deg/s, alpha_t from 1.8 to ~13 deg
     tr_n = _run(siad_case.model, siad_case.x0, siad_case, n_steps=n)
     tr_c = _run(_with_aero(siad_case, _callback(siad_case)), siad_case.x0, siad_case, n_steps=n)
-    assert tr_n.event == tr_c.event == "completed"
+    assert tr_n.event == tr_c.event == Event.COMPLETED
     assert int(tr_n.n_out_of_range) == 0
     err = _leaf_rel_err(tr_n.x, tr_c.x)
     assert err <= ROUNDOFF_REL, err
@@ -265,7 +267,7 @@ def test_failed_reply_ends_run_and_keeps_last_good_state(anf_case, fill):
     x0 = _small_start(anf_case)
     good = _run(_with_aero(anf_case, _callback(anf_case)), x0, anf_case, n_steps=n)
     bad = _run(_with_aero(anf_case, Callback(FailingOracle(k, fill))), x0, anf_case, n_steps=n)
-    assert bad.event == "oracle_failed"
+    assert bad.event == Event.ORACLE_FAILED
     assert int(bad.n_steps) == k
     assert float(bad.t_end) == pytest.approx(k * anf_case.dt, rel=1e-12)
     # the last good state is the state at t_k of an unfailed run, finite, bit for bit
@@ -288,7 +290,7 @@ def test_bad_reply_shape_is_a_failed_step_with_a_clear_error(anf_case):
 
     model = _with_aero(anf_case, Callback(WrongShapeOracle()))
     tr = jax.block_until_ready(_run(model, anf_case.x0, anf_case, n_steps=3))
-    assert tr.event == "oracle_failed" and int(tr.n_steps) == 0
+    assert tr.event == Event.ORACLE_FAILED and int(tr.n_steps) == 0
     errs = oracle_errors(model)
     assert errs and errs[0].step == 0 and errs[0].type == "ValueError"
     assert "shape (5,); expected (6,)" in str(errs[0])

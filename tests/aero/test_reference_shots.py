@@ -17,8 +17,9 @@ from scipy.optimize import curve_fit
 import sixdof_jax  # noqa: F401  (x64)
 from oracles.interface import FlightCondition
 from oracles.surrogates import anf, siad
+from sixdof_jax.core.events import Event
 from sixdof_jax.core.rotations import quat_to_dcm
-from sixdof_jax.core.state import geodetic, initial_state
+from sixdof_jax.env.kinematics import geodetic, initial_state
 from sixdof_jax.env.planet import G0, Planet, R_VE
 from sixdof_jax.io import load_case
 from tests.aero.test_oracles import (  # noqa: F401  (fixtures and helpers shared with it)
@@ -191,7 +192,7 @@ def siad_traj(siad_case):
 
 def test_siad_shot_epicyclic_frequencies(siad_case, siad_traj):
     case, tr = siad_case, siad_traj
-    assert tr.event == "completed" and int(tr.n_out_of_range) == 0
+    assert tr.event == Event.COMPLETED and int(tr.n_out_of_range) == 0
     veh = case.model.vehicle
     I = np.diag(np.asarray(veh.I_B_kg_m2))
     par = siad.default_params()
