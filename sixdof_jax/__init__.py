@@ -4,33 +4,28 @@
 subpackage (:mod:`sixdof_jax.core`, :mod:`~sixdof_jax.env`, :mod:`~sixdof_jax.aero`,
 :mod:`~sixdof_jax.cfd`, :mod:`~sixdof_jax.io`, :mod:`~sixdof_jax.batch`)::
 
+    import jax
     import sixdof_jax as sj
 
+    jax.config.update("jax_enable_x64", True)   # the program's choice, before any array
     case = sj.load_case("nesc_06")
     traj = sj.propagate(case.model, case.x0, dt=case.dt, n_steps=case.n_steps)
     model = sj.replace(case.model, "aero.C_D", 0.2)      # change one leaf
 
-Double precision is enabled on import (``jax_enable_x64``): positions in ECI need it
-(float32 resolves about 0.5 m at Earth radius). Importing ``sixdof_jax`` before any JAX
-array is created is enough; if x64 was switched off again afterwards, public entry points
-raise a clear error.
+Importing it changes nothing outside the package: no environment variable and no JAX
+setting. Double precision is required (positions in ECI need it) and is the program's to
+switch on, before creating arrays::
 
-Importing ``sixdof_jax`` before JAX starts its backend also lets it set one XLA:CPU option
-(``xla_cpu_small_while_loop_byte_threshold``, :mod:`sixdof_jax._xla_flags`) that makes single
-trajectories several times faster; ``SIXDOF_JAX_SMALL_LOOP_BYTES=off`` leaves XLA's default.
+    jax.config.update("jax_enable_x64", True)
+
+The entry points raise a clear error when it is off. :mod:`sixdof_jax.config` holds the one
+optional speed setting, XLA:CPU's small-loop threshold, to be chosen before JAX starts
+(``sixdof_jax.config.small_loops()``; the ``sixdof`` command sets it itself).
 """
 
-from sixdof_jax import _xla_flags
-
-# before JAX starts its backend: XLA:CPU then runs a trajectory's step loop as one function
-# instead of a hundred-odd kernels per step (sixdof_jax._xla_flags: why, and how to opt out)
-_xla_flags.configure()
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
-
 __version__ = "0.1.0"
+
+from sixdof_jax import config  # noqa: E402  (sj.config.small_loops(), before JAX starts)
 
 from sixdof_jax._pytree import replace  # noqa: E402
 from sixdof_jax.aero import (  # noqa: E402
@@ -44,7 +39,8 @@ from sixdof_jax.aero import (  # noqa: E402
     Surrogate,
 )
 from sixdof_jax.batch import propagate_batch  # noqa: E402
-from sixdof_jax.cfd.frames import CFDPose, FrameReference, cfd_pose, make_reference  # noqa: E402
+from sixdof_jax.env.frames import CFDPose, FrameReference, cfd_pose, make_reference  # noqa: E402
+from sixdof_jax.core.errors import PropagationError  # noqa: E402
 from sixdof_jax.core.events import (  # noqa: E402
     COMPLETED,
     EVENTS,
@@ -52,11 +48,15 @@ from sixdof_jax.core.events import (  # noqa: E402
     GROUND_IMPACT,
     NONFINITE,
     ORACLE_FAILED,
+    Event,
 )
-from sixdof_jax.core.integrate import Trajectory, propagate, rk4_step  # noqa: E402
+from sixdof_jax.core.integrate import Trajectory, propagate  # noqa: E402
+from sixdof_jax.core.progress import TqdmProgress  # noqa: E402
+from sixdof_jax.core.rk4 import rk4_step  # noqa: E402
 from sixdof_jax.core.model import Model  # noqa: E402
-from sixdof_jax.core.state import State, euler_rel, geodetic, initial_state  # noqa: E402
-from sixdof_jax.core.vehicle import Vehicle  # noqa: E402
+from sixdof_jax.core.state import State
+from sixdof_jax.env.kinematics import euler_rel, geodetic, initial_state  # noqa: E402
+from sixdof_jax.core.vehicle import BurningVehicle, Vehicle  # noqa: E402
 from sixdof_jax.env.atmosphere import Atmosphere  # noqa: E402
 from sixdof_jax.env.planet import Planet  # noqa: E402
 from sixdof_jax.env.wind import LinearShearWind, NoWind, ProfileWind, SteadyWind  # noqa: E402
@@ -64,10 +64,10 @@ from sixdof_jax.io import Case, CaseError, list_cases, load_case, parse_case, ru
 
 __all__ = [
     # propagate
-    "propagate", "propagate_batch", "rk4_step", "Trajectory",
-    "EVENTS", "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE", "ORACLE_FAILED",
+    "propagate", "propagate_batch", "rk4_step", "Trajectory", "PropagationError",
+    "TqdmProgress", "Event", "EVENTS", "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE", "ORACLE_FAILED",
     # model and state
-    "Model", "State", "Vehicle", "Planet", "Atmosphere",
+    "Model", "State", "Vehicle", "BurningVehicle", "Planet", "Atmosphere",
     "NoWind", "SteadyWind", "LinearShearWind", "ProfileWind",
     "initial_state", "geodetic", "euler_rel", "replace",
     # aero

@@ -15,3 +15,9 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 
 # the CLI caches compiled programs in ~/.cache by default: tests must not write there
 os.environ.setdefault("SIXDOF_JAX_CACHE", "off")
+
+# the library changes no JAX setting on import (sixdof_jax.config): a program using it
+# switches double precision on itself, before creating arrays, and so does the suite
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)

@@ -25,8 +25,10 @@ import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
 from sixdof_jax._checks import all_concrete
+from sixdof_jax.aero.callback import oracle_errors
 from sixdof_jax.core.events import any_ground_impact
-from sixdof_jax.core.integrate import Trajectory, check_settings, propagate, refine_impact
+from sixdof_jax.core.impact import refine_impact
+from sixdof_jax.core.integrate import Settings, Trajectory, check_settings, finish, run
 from sixdof_jax.env.planet import check_flat_rotation
 
 __all__ = ["propagate_batch"]
@@ -114,32 +116,47 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
         x0 = jax.tree.map(lambda v: jnp.broadcast_to(v, (B, *jnp.shape(v))), x0)
         x_axes = [0] * len(x_axes)
     check_flat_rotation(model.planet)
-    check_settings(**{k: propagate_kwargs[k] for k in ("dt", "n_steps", "save_every", "scheme")
-                      if k in propagate_kwargs})
-    static = {k: propagate_kwargs.pop(k) for k in _STATIC if k in propagate_kwargs}
-    # read from the concrete vehicle here: inside the compiled program it is traced
-    # (Vehicle.mass_structure; constant-mass terms are then not formed)
-    static["_mass_structure"] = model.vehicle.mass_structure()
-    # the RK4 stages written out: under vmap 5-15% faster than propagate's rolled stages
-    # (integrate._rk4_flat), for a larger program
-    static["_rolled_stages"] = False
-    dynamic = propagate_kwargs  # dt, t0, t_final, stop_alt_m: traced, shared by the batch
+    kw = dict(propagate_kwargs)
+    unknown = set(kw) - set(_KWARGS)
+    if unknown:
+        raise TypeError(f"propagate_batch got unexpected arguments {sorted(unknown)}; it takes "
+                        f"{', '.join(_KWARGS)} (as propagate does)")
+    if "dt" not in kw or "n_steps" not in kw:
+        raise TypeError("propagate_batch needs dt= and n_steps=")
+    throw = bool(kw.pop("throw", False))
+    if kw.pop("progress", None) not in (None, False):
+        raise ValueError("progress is for one trajectory (propagate); a batch has none")
+    check_settings(aero=model.aero, **{k: kw[k] for k in ("dt", "n_steps", "save_every",
+                                                           "scheme", "freeze") if k in kw})
+    stop_alt_m = kw.pop("stop_alt_m", 0.0)
+    t_final = kw.pop("t_final", None)
+    # the RK4 stages written out: under vmap XLA fuses across them (core.rk4); the ground
+    # crossings refined afterwards, member by member, and only when a member hit the ground
+    settings = Settings(n_steps=int(kw.pop("n_steps")), save_every=int(kw.pop("save_every", 1)),
+                        scheme=kw.pop("scheme", "frozen"),
+                        freeze=kw.pop("freeze", "coefficients"),
+                        ground_stop=stop_alt_m is not None, has_t_final=t_final is not None,
+                        rolled=False, refine=False)
+    dynamic = dict(dt=kw.pop("dt"), t0=kw.pop("t0", 0.0), t_final=t_final, stop_alt_m=stop_alt_m)
     devices = tuple(jax.devices() if devices is None else devices)
     nd = len(devices)
     chunk = B + (-B % nd) if chunk_size is None else min(chunk_size, B) + (-min(chunk_size, B) % nd)
     n_pad = -B % chunk  # every device gets the same share of every chunk
     model, x0 = _pad(model, m_axes, n_pad), _pad(x0, x_axes, n_pad)
     fn, refine = _compiled(jax.tree.structure(model), tuple(m_axes), jax.tree.structure(x0),
-                           tuple(x_axes), tuple(sorted(static.items())), devices)
-    level = dynamic.get("stop_alt_m", 0.0)
-    # Called on concrete values, the ground crossings are refined by a second program, and
-    # only for a chunk in which a member hit the ground (statuses read back): a batch that
-    # ends otherwise never compiles it (integrate._refined). Traced, both run as one.
+                           tuple(x_axes), settings, devices)
+    level = stop_alt_m
+    # the ground crossings: refined by a second program, on values only for a chunk in which
+    # a member hit the ground (statuses read back); traced, both run as one
     concrete = all_concrete((model, x0, dynamic))
+    before = len(oracle_errors(model.aero))
 
     def part(m, x):
-        traj, x_hit = fn(m, x, dynamic)
-        if level is None or (concrete and not any_ground_impact(traj.status)):
+        out = fn(m, x, dynamic)
+        if level is None:
+            return out
+        traj, x_hit = out
+        if concrete and not any_ground_impact(traj.status):
             return traj
         return refine(m, traj, x_hit, level)
 
@@ -149,7 +166,8 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
         parts = [part(_take(model, m_axes, i, chunk), _take(x0, x_axes, i, chunk))
                  for i in range(0, B + n_pad, chunk)]
         out = jax.tree.map(lambda *v: jnp.concatenate(v), *parts)
-    return jax.tree.map(lambda v: v[:B], out) if n_pad else out
+    out = jax.tree.map(lambda v: v[:B], out) if n_pad else out
+    return finish(out, model, before, throw=throw)
 
 
 def _take(tree, axes, i, n):
@@ -158,22 +176,22 @@ def _take(tree, axes, i, n):
     return _unflatten_like(tree, flat)
 
 
-_STATIC = ("n_steps", "save_every", "scheme", "progress", "freeze")
+_KWARGS = ("dt", "n_steps", "save_every", "t0", "scheme", "t_final", "stop_alt_m", "freeze",
+           "progress", "throw")
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(m_def, m_axes, x_def, x_axes, static_items, devices):
+def _compiled(m_def, m_axes, x_def, x_axes, settings, devices):
     """The jitted batched programs, built once per structure, axes, settings and devices:
     the run, returning ``(trajectory, x_hit)`` with the ground crossings not yet refined, and
     the refinement, ``(model, trajectory, x_hit, level) -> trajectory``."""
-    static = dict(static_items)
-
-    def run(m, x, dyn):
-        return propagate(m, x, **static, **dyn, _defer_impact=True)
+    def one(m, x, dyn):
+        return run(m, x, dyn["dt"], dyn["t0"], dyn["t_final"], dyn["stop_alt_m"],
+                   settings=settings)
 
     # per-leaf axes as pytrees: vmap reads None leaves of an in_axes tree as "broadcast"
     m_axes_tree = m_def.unflatten(m_axes)
-    vmapped = jax.vmap(run, in_axes=(m_axes_tree, x_def.unflatten(x_axes), None))
+    vmapped = jax.vmap(one, in_axes=(m_axes_tree, x_def.unflatten(x_axes), None))
     planet_axes = jax.tree.leaves(m_axes_tree.planet, is_leaf=lambda a: a is None)
 
     def refined(m, traj, x_hit, level):

@@ -10,7 +10,7 @@ a numpy backend (the FUN3D backend, :mod:`oracles.fun3d`), or a native model.
 
 What the oracle is sent (``ctx.pose``, a :class:`CoupledPose`; through the callback bridge it
 arrives as ``OracleRequest.pose``, a dict of arrays): the frame chain's pose at t_n (the
-:class:`~sixdof_jax.cfd.frames.CFDPose` fields) and, per substep j = 1..k, ``sub_t_nd`` (k,),
+:class:`~sixdof_jax.env.frames.CFDPose` fields) and, per substep j = 1..k, ``sub_t_nd`` (k,),
 ``sub_T_nd`` (k, 4, 4) grid → O transforms in grid units, ``sub_R_OF``, ``sub_r_g_O_nd``,
 ``sub_v_g_O_nd``, ``sub_omega_rel_F_nd``, and the jets' ``jet_p0`` [Pa], ``jet_PR``, ``jet_TR``
 (k, n_jets). ``oracles.fun3d.request.substeps`` reads them on the oracle side.
@@ -39,14 +39,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax._pytree import pytree_dataclass, static
-from sixdof_jax.aero.base import STATUS_FAILED, AeroContext, AeroResult
+from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OUT_OF_RANGE, Aero, AeroContext, AeroResult
 from sixdof_jax.cfd import jets as _jets
-from sixdof_jax.cfd.frames import CFDPose, cfd_pose, grid_transform_nd, make_reference
+from sixdof_jax.env.frames import CFDPose, cfd_pose, grid_transform_nd, make_reference
 from sixdof_jax.cfd.interpolate import ORDERS, end_accelerations, substep_states
-from sixdof_jax.core.events import COMPLETED, NONFINITE, ORACLE_FAILED
-from sixdof_jax.core.integrate import FREEZES, all_finite, rk4_step
+from sixdof_jax.core.integrate import FREEZES, RunState, Trajectory, all_finite, settle
+from sixdof_jax.core.rk4 import rk4_step
 from sixdof_jax.core.state import State
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.core.airdata import air_data
 
 __all__ = ["Coupling", "CoupledPose", "CoupledTrajectory", "CoupledCarry", "propagate_coupled",
            "start", "advance", "as_trajectory"]
@@ -84,7 +84,7 @@ class Coupling:
     """Settings of a coupled run.
 
     Attributes:
-        ref: the frame chain's :class:`~sixdof_jax.cfd.frames.FrameReference` (``None``:
+        ref: the frame chain's :class:`~sixdof_jax.env.frames.FrameReference` (``None``:
             built from the initial state with the CG at the grid origin, L_grid = 1 per
             reference length, a_ref the initial speed of sound).
         k: flow-solver substeps per propagator step (Δt = k Δt_fs), static.
@@ -108,42 +108,35 @@ class Coupling:
 
 
 @pytree_dataclass
-class CoupledTrajectory:
-    """Result of :func:`propagate_coupled`: one sample per oracle request (leading axis N).
+class CoupledTrajectory(Trajectory):
+    """Result of :func:`propagate_coupled`: a :class:`~sixdof_jax.core.integrate.Trajectory`
+    with one sample per oracle request (leading axis N), and what the coupling sent.
+
+    The :class:`~sixdof_jax.core.integrate.Trajectory` fields mean what they mean there:
+    ``t``, ``x``, ``C``, ``aero_status`` and ``valid`` per request (forced history first, then
+    free flight); ``status`` the event that ended the run (completed, a failed oracle or a
+    non-finite state: the coupled driver has no ground stop), ``t_event = t_end`` and
+    ``x_event = x_end`` the time and state after the last step, ``n_steps`` the steps taken
+    (history included). Beyond them:
 
     Attributes:
-        t, x: time [s] and state of each request (forced history first, then free flight).
-        C: (N, 6) the oracle's coefficients at each request; status: (N,) its status.
         forced: (N,) True for the startup history's forced-motion steps.
-        valid: (N,) False after the run stopped.
         p0: (N, k, n_jets) plenum pressures at the substeps; PR, TR: eqs 26–27 there.
         T_nd: (N, k, 4, 4) the substep transforms sent.
         F_jet_B, M_jet_B: (N, 3) the jets' own load used for the step from t_n [N, N m].
-        x_end, t_end: state and time after the last step; n_taken: int32 global count of the
-            steps taken (history included); event: int32 (``COMPLETED``, ``ORACLE_FAILED``,
-            ``NONFINITE``).
     """
 
-    t: jax.Array
-    x: State
-    C: jax.Array
-    status: jax.Array
-    forced: jax.Array
-    valid: jax.Array
-    p0: jax.Array
-    PR: jax.Array
-    TR: jax.Array
-    T_nd: jax.Array
-    F_jet_B: jax.Array
-    M_jet_B: jax.Array
-    x_end: State
-    t_end: jax.Array
-    n_taken: jax.Array
-    event: jax.Array
+    forced: jax.Array = None  # type: ignore[assignment]
+    p0: jax.Array = None  # type: ignore[assignment]
+    PR: jax.Array = None  # type: ignore[assignment]
+    TR: jax.Array = None  # type: ignore[assignment]
+    T_nd: jax.Array = None  # type: ignore[assignment]
+    F_jet_B: jax.Array = None  # type: ignore[assignment]
+    M_jet_B: jax.Array = None  # type: ignore[assignment]
 
 
 @pytree_dataclass
-class _Held:
+class _Held(Aero):
     """An aero model that returns a fixed result (the coefficients of this step)."""
 
     res: AeroResult
@@ -167,13 +160,26 @@ class CoupledCarry(NamedTuple):
     x_prev: State  #: X(t_{n−1}): the start of the interval the substeps interpolate
     x: State  #: X(t_n): the state the next request is for
     t: jax.Array  #: t_n [s] (carried, not recomputed)
-    n: jax.Array  #: int32 global request index (history steps included)
     acc_a: tuple  #: (a_I, ω̇_B) at X(t_{n−1}): the quintic's start acceleration
     p0: jax.Array  #: (n_jets,) plenum pressures after the last substep [Pa]
     C_prev: jax.Array  #: (6,) the previous request's coefficients
     extra_prev: tuple  #: (F_B, M_B) the jets' own load of the previous step
-    done: jax.Array  #: bool, the run stopped
-    event: jax.Array  #: int32 ``COMPLETED`` | ``ORACLE_FAILED`` | ``NONFINITE``
+    run: RunState  #: the event bookkeeping, as ``propagate``'s (``run.n``: global request index)
+
+    @property
+    def n(self):
+        """int32 global request index (history steps included)."""
+        return self.run.n
+
+    @property
+    def done(self):
+        """bool: the run stopped."""
+        return self.run.done
+
+    @property
+    def status(self):
+        """int32 :class:`~sixdof_jax.core.events.Event` code."""
+        return self.run.status
 
 
 def _air(model, x, t):
@@ -192,9 +198,9 @@ def _start_carry(model, x0, dt, t0, coupling, hist_x):
                 else jnp.asarray(cp.p0_init_Pa, float)))
     zero3 = jnp.zeros(3)
     acc0 = end_accelerations(model, first, t_start, jnp.zeros(6))
-    return CoupledCarry(first, first, jnp.asarray(t_start, float), jnp.int32(0), acc0,
-                        p0_init, jnp.zeros(6), (zero3, zero3), jnp.asarray(False),
-                        jnp.int32(COMPLETED))
+    t_start = jnp.asarray(t_start, float)
+    return CoupledCarry(first, first, t_start, acc0, p0_init, jnp.zeros(6), (zero3, zero3),
+                        RunState.start(t_start))
 
 
 def _forced_inputs(x0, hist_x, start: int, n: int):
@@ -219,7 +225,8 @@ def _run(model, dt, coupling, carry0, forced_next, *, n_hist):
     zero3 = jnp.zeros(3)
 
     def body(carry, xs_in):
-        x_prev, x, t, n, acc_a, p0, C_prev, extra_prev, done, event = carry
+        x_prev, x, t, acc_a, p0, C_prev, extra_prev, rs = carry
+        n, done = rs.n, rs.done
         x_forced = xs_in
         started = n > 0
         # -- substeps between X(t_{n-1}) and X(t_n); the start: all at X(t_0), no ramp
@@ -271,25 +278,25 @@ def _run(model, dt, coupling, carry0, forced_next, *, n_hist):
             acc_next = acc_a
         forced = n + 1 <= n_hist
         x1 = _where(forced, x_forced, x_rk)
-        failed = res.status == STATUS_FAILED
-        bad = ~all_finite(x1)
-        stop = ~done & (failed | bad)
-        new_event = jnp.where(failed, ORACLE_FAILED, NONFINITE)
-        go = ~done & ~stop
+        # the event bookkeeping of propagate's step loop (no ground stop, no final time)
+        go, rs1 = settle(rs, t=t, t1=t + dt, failed=res.status == STATUS_FAILED,
+                         bad=~all_finite(x1), out_of_range=res.status == STATUS_OUT_OF_RANGE)
         out = (t, x, res.C, res.status, n < n_hist, ~done, p_sub, PR, TR, T_nd, extra[0],
                extra[1])
         carry = CoupledCarry(
             _where(go, x, x_prev), _where(go, x1, x), jnp.where(go, t + dt, t),
-            n + go.astype(jnp.int32), _where(go, acc_next, acc_a), jnp.where(go, p0_new, p0),
-            jnp.where(go, res.C, C_prev), _where(go, extra, extra_prev), done | stop,
-            jnp.where(stop, new_event, event).astype(jnp.int32))
+            _where(go, acc_next, acc_a), jnp.where(go, p0_new, p0),
+            jnp.where(go, res.C, C_prev), _where(go, extra, extra_prev), rs1)
         return carry, out
 
     carry, out = jax.lax.scan(body, carry0, forced_next)
     t, x, C, st, forced, valid, p_sub, PR, TR, T_nd, Fj, Mj = out
-    return CoupledTrajectory(t=t, x=x, C=C, status=st, forced=forced, valid=valid, p0=p_sub,
-                             PR=PR, TR=TR, T_nd=T_nd, F_jet_B=Fj, M_jet_B=Mj, x_end=carry.x,
-                             t_end=carry.t, n_taken=carry.n, event=carry.event), carry
+    rs = carry.run
+    return CoupledTrajectory(
+        t=t, x=x, C=C, aero_status=st, valid=valid, status=rs.status, t_event=carry.t,
+        t_end=carry.t, x_end=carry.x, n_steps=rs.n, n_out_of_range=rs.n_out_of_range,
+        x_event=carry.x, forced=forced, p0=p_sub, PR=PR, TR=TR, T_nd=T_nd, F_jet_B=Fj,
+        M_jet_B=Mj), carry
 
 
 def _checked(model, x0: State, t0, coupling: Coupling) -> Coupling:
@@ -380,18 +387,10 @@ def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: C
     return tr
 
 
-def as_trajectory(tr: CoupledTrajectory):
-    """A :class:`~sixdof_jax.core.integrate.Trajectory` view of a coupled run, for the outputs
-    of :mod:`sixdof_jax.io.outputs`: one sample per request (the history's included), with its
-    coefficients and status; ``n_steps`` counts the steps taken (history included), ``t_end``,
-    ``x_end`` are the state after the last one."""
-    from sixdof_jax.core.integrate import Trajectory
-
-    valid = jnp.asarray(tr.valid, bool)
-    n_oor = jnp.sum((tr.status == 1) & valid).astype(jnp.int32)
-    return Trajectory(t=tr.t, x=tr.x, C=tr.C, aero_status=tr.status, valid=valid,
-                      status=tr.event, t_event=tr.t_end, t_end=tr.t_end, x_end=tr.x_end,
-                      n_steps=tr.n_taken, n_out_of_range=n_oor, x_event=tr.x_end)
+def as_trajectory(tr: CoupledTrajectory) -> Trajectory:
+    """The :class:`~sixdof_jax.core.integrate.Trajectory` part of a coupled run (the outputs of
+    :mod:`sixdof_jax.io.outputs` read only those fields)."""
+    return Trajectory(**{f.name: getattr(tr, f.name) for f in dataclasses.fields(Trajectory)})
 
 
 # CoupledPose starts with CFDPose's fields, in its order (built as CoupledPose(*pose, ...))

@@ -39,8 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax.aero.base import STATUS_FAILED
-from sixdof_jax.aero.callback import OracleError, clear_oracle_errors, oracle_errors
-from sixdof_jax.aero.tree import callbacks
+from sixdof_jax.aero.callback import OracleError, callbacks, clear_oracle_errors, oracle_errors
 from sixdof_jax.core.events import COMPLETED, EVENTS, FINAL_TIME, GROUND_IMPACT, ORACLE_FAILED
 from sixdof_jax.core.integrate import Trajectory, propagate
 from sixdof_jax.core.state import State
@@ -430,7 +429,7 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
                 n_replayed += 1
                 if ref["aero_status"] != STATUS_FAILED:
                     continue
-            lines.append(_row(step, tr.t[i], xi, tr.C[i], tr.status[i], diags.get(step, {}),
+            lines.append(_row(step, tr.t[i], xi, tr.C[i], tr.aero_status[i], diags.get(step, {}),
                               forced=tr.forced[i]))
         _append(steps_path, lines)
         k = int(carry.n)
@@ -450,7 +449,7 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
             _append(carries_path, [json.dumps({"step": k, "carry": carry_to_json(carry)})])
             _append(ck_path, [json.dumps({"step": k, "tag": tag, "t": float(carry.t)})])
             ck_steps.add(k)
-    status = ORACLE_FAILED if ck_error is not None else int(carry.event)
+    status = ORACLE_FAILED if ck_error is not None else int(carry.status)
     errors, report = _errors_and_report(model, status, ck_error, server)
     rows = read_log(run_dir)
     x = State(**{f: jnp.asarray([r[f] for r in rows], dtype=float) for f in _LEAVES})

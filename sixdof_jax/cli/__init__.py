@@ -44,14 +44,32 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _start_jax() -> None:
+    """The command's own process settings, made before JAX starts (the library makes none):
+    XLA:CPU's small-loop threshold (:func:`sixdof_jax.config.small_loops`; skipped when JAX is
+    already running, as when ``main`` is called from a Python program) and double precision."""
+    import jax
+
+    from sixdof_jax import config
+
+    if not config.backend_started():
+        config.small_loops()
+    jax.config.update("jax_enable_x64", True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``sixdof`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
     try:
+        _start_jax()
+    except ValueError as e:  # a bad SIXDOF_JAX_SMALL_LOOP_BYTES
+        print(f"sixdof: error: {e}", file=sys.stderr)
+        return 2
+    try:
         return importlib.import_module(COMMANDS[args.command]).main(args)
     finally:
-        exported = sys.modules.get("sixdof_jax._exported")
-        if exported is not None:  # not before XLA is done in a thread (outputs.prepare_table)
+        exported = sys.modules.get("sixdof_jax.cli._exported")
+        if exported is not None:  # not before XLA is done in a thread (_kept.prepare_table)
             exported.settle()
 
 

@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    from sixdof_jax._cache import enable_compilation_cache
+    from sixdof_jax.cli._cache import enable_compilation_cache
     from sixdof_jax.io import CaseError, load_case
 
     enable_compilation_cache(not getattr(args, "no_cache", False))
@@ -49,6 +49,7 @@ def main(args) -> int:
 
     import jax
 
+    from sixdof_jax.cli import _kept
     from sixdof_jax.io import outputs, plots, run_case
 
     try:
@@ -68,12 +69,15 @@ def main(args) -> int:
     else:
         # the outputs table compiles in a thread while the trajectory is computed (a cold
         # cache: most of its compile hides under the propagator's on two cores)
-        if not case.is_coupled:
-            outputs.prepare_table(case.model, case.x0, case.n_steps // case.save_every + 1)
-        traj = run_case(case, progress=args.progress)
+        if case.is_coupled:
+            traj = run_case(case)
+        else:
+            _kept.prepare_table(case.model, case.x0, case.n_steps // case.save_every + 1)
+            traj = _kept.propagate_case(case, progress=args.progress)
+        errors = list(traj.oracle_errors)
     jax.block_until_ready(traj)
     wall = time.perf_counter() - wall0
-    table = outputs.trajectory_table(traj, case.model)
+    table = _kept.trajectory_table(traj, case.model)
     summ = outputs.summary(traj, case.model, name=case.name, description=case.description,
                            wall_time_s=wall, table=table, dt_s=case.dt, scheme=case.scheme,
                            case_file=case.path)

@@ -18,9 +18,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sixdof_jax.aero import tree as _tree
-from sixdof_jax.aero.base import AeroContext, AeroResult, loads_B
-from sixdof_jax.env.airdata import AirData, R_IB_rows, air_data
+from sixdof_jax.aero.base import AeroContext, AeroResult, frame_reference, loads_B
+from sixdof_jax.core.airdata import AirData, R_IB_rows, air_data
+from sixdof_jax.env.frames import cfd_pose
 from sixdof_jax.env.planet import gravity_I
 from sixdof_jax.core.rotations import euler321_rates, matTvec, matvec, quat_derivative
 from sixdof_jax.core.state import State
@@ -41,10 +41,8 @@ def aero_coefficients(model, x: State, t, step, dt,
     if ad is None:
         ad = air_data(model, x, t, model.rates)
     pose = None
-    ref = _tree.frame_reference(model.aero)  # anywhere in the tree (a Callback inside Sum)
+    ref = frame_reference(model.aero)  # anywhere in the tree (a Callback inside Sum)
     if ref is not None:  # a CFD oracle: send the grid pose too (frame chain, eqs. 11-24)
-        from sixdof_jax.cfd.frames import cfd_pose
-
         pose = cfd_pose(model.planet, x, t, ref)
     ctx = AeroContext(t=t, step=step, dt=dt, pose=pose, v_air_B=ad.v_air_B)
     res = model.aero(ad.fc, ctx)
@@ -99,14 +97,14 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None,
     I_B = veh.inertia(t)
     w = x.omega_B
     # (1), gravity as a body force m g (R_BI g_I = R_IB^T g_I); ṁ and İ vanish after
-    # burnout (Vehicle.mass_rate / inertia_rate)
-    F_B = F_aero_B if veh.constant_mass else F_aero_B - veh.mass_rate(t) * x.v_B
+    # burnout (BurningVehicle.mass_rate / inertia_rate)
+    F_B = F_aero_B - veh.mass_rate(t) * x.v_B if veh.burns else F_aero_B
     v_dot = F_B / m + _gravity_B(model.planet, x, g_I) - jnp.cross(w, x.v_B)
     # (2): R_IB v_B, which air_data has already formed
     r_dot = ad.v_I
     # (3); a solve rather than an explicit inverse
     M_B = M_aero_B - jnp.cross(w, _Ivec(I_B, w))
-    if veh.Idot_B_kg_m2_s is not None:  # a static choice: no İ_B term to form otherwise
+    if veh.burns:  # the vehicle's type: no İ_B term to form otherwise
         M_B = M_B - matvec(veh.inertia_rate(t), w)
     w_dot = _solve3(I_B, M_B)
     # (4) or its quaternion form

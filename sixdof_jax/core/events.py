@@ -1,59 +1,105 @@
-"""The events that end a run, as data: a code in ``Trajectory.status``, a name and a message.
+"""The events that end a run: :class:`Event`, an ``IntEnum`` whose members carry their meaning.
 
-A run inside ``jit`` cannot raise; it ends on an event and reports it (failure as data, in
-the manner of diffrax's ``RESULTS``). :func:`is_ok` says whether the event is a normal end
-of a run (the trajectory is complete as asked) or an early end that the user must look at.
+A run inside ``jit`` cannot raise; it ends on an event and reports it in
+``Trajectory.status`` (failure as data, in the manner of diffrax's ``RESULTS``). ``Event(code)``
+turns a concrete status back into its member (which also equals its label, e.g.
+``traj.event == "ground_impact"``); :attr:`Event.ok` says whether the event is a
+normal end of a run (the trajectory is complete as asked) or an early end that the user must
+look at, and :attr:`Event.message` says it in words. ``propagate(..., throw=True)`` raises a
+:class:`~sixdof_jax.core.errors.PropagationError` for the early ones.
 """
 
 from __future__ import annotations
 
-__all__ = [
-    "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE", "ORACLE_FAILED",
-    "EVENTS", "OK_EVENTS", "MESSAGES", "is_ok", "message", "any_ground_impact",
-]
+import enum
 
-#: event codes reported in ``Trajectory.status``
-COMPLETED, GROUND_IMPACT, FINAL_TIME, NONFINITE, ORACLE_FAILED = range(5)
+import numpy as np
 
-#: event names, indexed by code
-EVENTS = ("completed", "ground_impact", "final_time", "nonfinite_state", "oracle_failed")
+__all__ = ["Event", "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE", "ORACLE_FAILED",
+           "EVENTS", "OK_EVENTS", "is_ok", "message", "any_ground_impact"]
 
-#: the events that end a run normally
-OK_EVENTS = ("completed", "ground_impact", "final_time")
 
-MESSAGES = {
-    "completed": "ran all n_steps steps",
-    "ground_impact": "the vehicle reached the stop altitude (ground impact)",
-    "final_time": "reached t_final",
-    "nonfinite_state": "the state became non-finite (NaN or inf); the last finite state is kept",
-    "oracle_failed": "the aero oracle reported a failure; the steps before it are kept",
+class Event(enum.IntEnum):
+    """Why a run ended (the value is the code stored in ``Trajectory.status``)."""
+
+    COMPLETED = 0
+    GROUND_IMPACT = 1
+    FINAL_TIME = 2
+    NONFINITE = 3
+    ORACLE_FAILED = 4
+
+    def __eq__(self, other):
+        # a member also equals its label: ``traj.event == "ground_impact"`` reads as written
+        if isinstance(other, str):
+            return self.label == other
+        return int.__eq__(self, other)
+
+    __hash__ = int.__hash__
+
+    @property
+    def label(self) -> str:
+        """The event's name as written in outputs (``summary.json``, the CSV's logs)."""
+        return _LABELS[self]
+
+    @property
+    def ok(self) -> bool:
+        """True for a normal end: completed, final time or ground impact."""
+        return self in (Event.COMPLETED, Event.GROUND_IMPACT, Event.FINAL_TIME)
+
+    @property
+    def message(self) -> str:
+        """The event in words."""
+        return _MESSAGES[self]
+
+    @classmethod
+    def of(cls, event) -> "Event":
+        """The member for a code (int, or a concrete 0-d array) or a label.
+
+        Raises:
+            ValueError: naming the unknown code or label and the accepted ones.
+        """
+        if isinstance(event, str):
+            for e in cls:
+                if e.label == event:
+                    return e
+            raise ValueError(f"unknown event {event!r}; events: {', '.join(EVENTS)}")
+        code = int(event)
+        if not 0 <= code < len(cls):
+            raise ValueError(f"unknown event code {code}; codes 0..{len(cls) - 1}")
+        return cls(code)
+
+
+_LABELS = {Event.COMPLETED: "completed", Event.GROUND_IMPACT: "ground_impact",
+           Event.FINAL_TIME: "final_time", Event.NONFINITE: "nonfinite_state",
+           Event.ORACLE_FAILED: "oracle_failed"}
+_MESSAGES = {
+    Event.COMPLETED: "ran all n_steps steps",
+    Event.GROUND_IMPACT: "the vehicle reached the stop altitude (ground impact)",
+    Event.FINAL_TIME: "reached t_final",
+    Event.NONFINITE: "the state became non-finite (NaN or inf); the last finite state is kept",
+    Event.ORACLE_FAILED: "the aero oracle reported a failure; the steps before it are kept",
 }
 
+COMPLETED, GROUND_IMPACT, FINAL_TIME, NONFINITE, ORACLE_FAILED = Event
 
-def _name(event) -> str:
-    if isinstance(event, str):
-        if event not in EVENTS:
-            raise ValueError(f"unknown event {event!r}; events: {', '.join(EVENTS)}")
-        return event
-    code = int(event)
-    if not 0 <= code < len(EVENTS):
-        raise ValueError(f"unknown event code {code}; codes 0..{len(EVENTS) - 1}")
-    return EVENTS[code]
+#: event labels, indexed by code
+EVENTS = tuple(e.label for e in Event)
+
+#: the labels of the events that end a run normally
+OK_EVENTS = tuple(e.label for e in Event if e.ok)
 
 
 def is_ok(event) -> bool:
-    """True for an event (code or name) that ends a run normally (:data:`OK_EVENTS`)."""
-    return _name(event) in OK_EVENTS
+    """True for an event (code, member or label) that ends a run normally."""
+    return Event.of(event).ok
 
 
 def message(event) -> str:
-    """What an event (code or name) means, in words."""
-    return MESSAGES[_name(event)]
+    """What an event (code, member or label) means, in words."""
+    return Event.of(event).message
 
 
 def any_ground_impact(status) -> bool:
     """Whether a concrete status (one run's, or a batch's array) holds a ground impact: read
     back from the device, so it waits for the run."""
-    import numpy as np
-
-    return bool(np.any(np.asarray(status) == GROUND_IMPACT))
+    return bool(np.any(np.asarray(status) == Event.GROUND_IMPACT))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from sixdof_jax._pytree import pytree_dataclass, replace, static
-from sixdof_jax.env.airdata import RATE_FRAMES
+from sixdof_jax.core.airdata import RATE_FRAMES
 from sixdof_jax.env.atmosphere import Atmosphere
 from sixdof_jax.env.planet import Planet
 from sixdof_jax.core.vehicle import Vehicle
@@ -43,9 +43,10 @@ class Model:
             raise TypeError(f"Model.wind must be a wind model (NoWind(), SteadyWind, "
                             f"LinearShearWind, ProfileWind), got {self.wind!r}")
 
-    def replace(self, where, value=None, /) -> "Model":
+    def replace(self, where, *value) -> "Model":
         """This model with leaves changed at dotted paths: ``model.replace("aero.C_D", 0.2)``.
 
-        See :func:`sixdof_jax.replace` (a dict ``{path: value}`` changes several at once).
+        See :func:`sixdof_jax.replace` (a dict ``{path: value}`` changes several at once; a
+        path without a value raises ``TypeError``, it never sets ``None``).
         """
-        return replace(self, where) if isinstance(where, dict) else replace(self, where, value)
+        return replace(self, where, *value)

@@ -25,17 +25,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sixdof_jax import _exported
-from sixdof_jax._xla_flags import SCALAR_PROGRAM_OPTIONS
 from sixdof_jax.aero.base import loads_B
 from sixdof_jax.aero.models import NoAero
-from sixdof_jax.env.airdata import air_data
-from sixdof_jax.core.events import EVENTS
+from sixdof_jax.core.airdata import air_data
+from sixdof_jax.core.events import Event
 from sixdof_jax.env.planet import R_EI, R_VE
-from sixdof_jax.core.state import euler_rel, v_rel_E
+from sixdof_jax.env.kinematics import euler_rel, v_rel_E
 
-__all__ = ["COLUMNS", "column_names", "trajectory_table", "prepare_table", "write_csv",
-           "summary", "write_summary"]
+__all__ = ["COLUMNS", "column_names", "trajectory_table", "table_program", "table_arguments",
+           "table_from_columns", "write_csv", "summary", "write_summary"]
 
 _R2D = 180.0 / math.pi
 
@@ -117,11 +115,15 @@ def _sample(model, x, t, C):
 # irrelevant and the compile (a second one after propagate's, on a cold cache) takes about
 # half as long; results are the same (HLO optimizations and float semantics are unchanged);
 # and the older fusion emitters (SCALAR_PROGRAM_OPTIONS: why)
-_TABLE_OPTIONS = {"xla_backend_optimization_level": 0, **SCALAR_PROGRAM_OPTIONS}
+#: the table runs once per call on one trajectory's samples: compiled quickly rather than well
+#: (LLVM level 0, XLA:CPU's older scalar emitters), it is still milliseconds to run
+TABLE_OPTIONS = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
 
 
-@functools.partial(jax.jit, compiler_options=_TABLE_OPTIONS)
-def _table_jit(model, xs, ts, Cs):
+@functools.partial(jax.jit, compiler_options=TABLE_OPTIONS)
+def table_program(model, xs, ts, Cs):
+    """The compiled table: :data:`COLUMNS` for samples ``xs`` at ``ts`` with coefficients
+    ``Cs``, under the model of :func:`table_arguments`."""
     return jax.vmap(lambda x, t, C: _sample(model, x, t, C))(xs, ts, Cs)
 
 
@@ -140,38 +142,23 @@ def _table_model(model):
                                planet=dataclasses.replace(planet, gravity=gravity))
 
 
-_TABLE_OUT_LIKE = {name: 0.0 for name, _ in COLUMNS}  # the table program's output structure
+#: the table program's output structure
+TABLE_LIKE = {name: 0.0 for name, _ in COLUMNS}
 
 
-def _table(model, xs, ts, Cs):
-    # through a serialized program when the command line keeps them (sixdof_jax._exported)
-    return _exported.call("table", _table_jit, (_table_model(model), xs, ts, Cs), {},
-                          out_like=_TABLE_OUT_LIKE,
-                          compiler_options=_TABLE_OPTIONS)
+def table_arguments(model, xs, ts, Cs) -> tuple:
+    """The arguments of :func:`table_program` for samples of a run of ``model``."""
+    return (_table_model(model), xs, ts, Cs)
 
 
-def prepare_table(model, x0, n_samples: int) -> bool:
-    """Start compiling :func:`trajectory_table`'s program for a trajectory of ``n_samples``
-    samples of states like ``x0`` (a :class:`~sixdof_jax.core.integrate.Trajectory` of
-    ``n_steps // save_every + 1``), in a background thread, while the trajectory is computed.
-
-    The command line's: its outputs table is a second program after the propagator's, and on
-    a cold cache its compile then overlaps the propagator's instead of following it. Only
-    where programs are kept (:func:`sixdof_jax._exported.prepare`); returns whether a thread
-    was started. Nothing else changes: a table of other shapes compiles as before.
-    """
-    n, f8 = int(n_samples), jnp.result_type(float)
-    # on the default device, committed, as a program's outputs are (jit compiles again for
-    # arrays committed to a device when it was compiled for inputs placed nowhere)
-    on = jnp.zeros(()).sharding
-
-    def like(shape, dtype):
-        return jax.ShapeDtypeStruct(shape, dtype, sharding=on)
-
-    xs = jax.tree.map(lambda a: like((n, *np.shape(a)), jnp.result_type(a)), x0)
-    ts, Cs = like((n,), f8), like((n, 6), f8)  # C: CX, CY, CZ, Cl, Cm, Cn
-    return _exported.prepare("table", _table_jit, (_table_model(model), xs, ts, Cs), {},
-                             out_like=_TABLE_OUT_LIKE, compiler_options=_TABLE_OPTIONS)
+def table_from_columns(cols, traj, *, valid_only: bool = True) -> dict[str, np.ndarray]:
+    """The program's columns as numpy arrays, the samples after the event dropped unless
+    ``valid_only`` is False."""
+    out = {name: np.asarray(cols[name]) for name, _ in COLUMNS}
+    if valid_only:
+        keep = np.asarray(traj.valid, dtype=bool)
+        out = {k: v[keep] for k, v in out.items()}
+    return out
 
 
 def trajectory_table(traj, model, *, valid_only: bool = True) -> dict[str, np.ndarray]:
@@ -188,12 +175,8 @@ def trajectory_table(traj, model, *, valid_only: bool = True) -> dict[str, np.nd
     if np.ndim(traj.t) != 1:
         raise ValueError(f"trajectory_table takes one trajectory; traj.t has shape "
                          f"{np.shape(traj.t)} (index a batched one first)")
-    cols = _table(model, traj.x, traj.t, traj.C)
-    out = {name: np.asarray(cols[name]) for name, _ in COLUMNS}
-    if valid_only:
-        keep = np.asarray(traj.valid, dtype=bool)
-        out = {k: v[keep] for k, v in out.items()}
-    return out
+    cols = table_program(*table_arguments(model, traj.x, traj.t, traj.C))
+    return table_from_columns(cols, traj, valid_only=valid_only)
 
 
 def write_csv(path: str | Path, table: dict[str, np.ndarray]) -> Path:
@@ -224,7 +207,7 @@ def summary(traj, model, *, name: str = "", description: str = "", wall_time_s=N
     out = {
         "case": name,
         "description": description,
-        "event": EVENTS[int(traj.status)],
+        "event": Event.of(traj.status).label,
         "t_event_s": float(traj.t_event),
         "t_end_s": float(traj.t_end),
         "n_steps": int(traj.n_steps),

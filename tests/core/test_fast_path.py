@@ -1,7 +1,7 @@
 """The pieces of the propagator's fast path, each against an independent reference.
 
-* ``Vehicle.mass_structure`` / ``Vehicle.specialized``: what a propagator may assume of the
-  mass properties, and a specialized vehicle's equations of motion against the general ones;
+* ``Vehicle`` / ``BurningVehicle``: the type ``Vehicle.create`` picks, and a constant
+  vehicle's equations of motion against a burning one's with no flow;
 * the Mach-table interpolation by a chain of selects against ``numpy.interp``.
 
 The whole batched step is checked against a plain single-trajectory step in
@@ -16,9 +16,8 @@ import pytest
 from sixdof_jax._pytree import replace
 from sixdof_jax.aero.aeroballistic import _interp_short
 from sixdof_jax.core.eom import state_derivative
-from sixdof_jax.core.model import Model
 from sixdof_jax.core.state import State
-from sixdof_jax.core.vehicle import Vehicle
+from sixdof_jax.core.vehicle import BurningVehicle, Vehicle
 
 from tests.helpers import LinearPitchYaw, flat_model
 
@@ -28,58 +27,46 @@ def _vehicle(**kw):
     return Vehicle.create(**{**base, **kw})
 
 
-def test_mass_structure_reads_the_values():
-    assert _vehicle().mass_structure() == "constant-diagonal"
-    tensor = [[0.1, 0.0, 0.01], [0.0, 2.0, 0.0], [0.01, 0.0, 2.0]]
-    assert _vehicle(I_B_kg_m2=tensor).mass_structure() == "constant"
-    assert _vehicle(mdot_kg_s=-0.5, m_dry_kg=6.0).mass_structure() == "general"
-    # a batch of vehicles: general as soon as one member burns
-    v = _vehicle()
-    batch = jax.tree.map(lambda a: jnp.stack([a, a]), v)
-    assert batch.mass_structure() == "constant-diagonal"
-    burning = replace(batch, "mdot_kg_s", jnp.array([0.0, -0.1]))
-    assert burning.mass_structure() == "general"
-    # a traced mass rate cannot be read: general (a traced mass does not matter)
+def test_create_picks_the_type_from_the_mass_flow():
+    assert type(_vehicle()) is Vehicle and not _vehicle().burns
+    burning = _vehicle(mdot_kg_s=-0.5, m_dry_kg=6.0)
+    assert type(burning) is BurningVehicle and burning.burns
+    # the type, not a value, decides: a traced mass of a constant vehicle stays constant
     seen = []
-    jax.jit(lambda m: seen.append(Vehicle(m_kg=v.m_kg, I_B_kg_m2=v.I_B_kg_m2, S_m2=v.S_m2,
-                                          L_m=v.L_m, mdot_kg_s=m).mass_structure()) or m)(0.0)
-    jax.jit(lambda m: seen.append(Vehicle(m_kg=m, I_B_kg_m2=v.I_B_kg_m2, S_m2=v.S_m2,
-                                          L_m=v.L_m).mass_structure()) or m)(1.0)
-    assert seen == ["general", "constant-diagonal"]
-
-
-def test_specialized_vehicle_has_the_same_mass_properties_and_rejects_a_bad_structure():
-    tensor = [[0.1, 0.0, 0.01], [0.0, 2.0, 0.0], [0.01, 0.0, 2.0]]
-    for v, how in ((_vehicle(), "constant-diagonal"), (_vehicle(I_B_kg_m2=tensor), "constant")):
-        s = v.specialized(how)
-        assert s.constant_mass and not v.constant_mass
-        assert float(s.mass(7.0)) == float(v.mass(7.0)) == 10.0
-        I = np.asarray(s.inertia(7.0))
-        full = np.diag(I) if I.shape == (3,) else I
-        np.testing.assert_array_equal(full, np.asarray(v.inertia(7.0)))
-        assert float(s.mass_rate(7.0)) == 0.0
-    assert _vehicle().specialized("general") is not None
-    with pytest.raises(ValueError, match="structure='diag' is not one of"):
-        _vehicle().specialized("diag")
+    v = _vehicle()
+    jax.jit(lambda m: seen.append(replace(v, "m_kg", m).burns) or m)(1.0)
+    assert seen == [False]
+    # the constant vehicle's mass properties are its stored ones at every time
+    assert float(v.mass(7.0)) == 10.0 and float(v.mass_rate(7.0)) == 0.0
+    np.testing.assert_array_equal(np.asarray(v.inertia(7.0)), np.diag([0.1, 2.0, 2.0]))
+    np.testing.assert_array_equal(np.asarray(v.inertia_rate(7.0)), np.zeros((3, 3)))
 
 
 @pytest.mark.parametrize("tensor", [False, True])
-def test_specialized_equations_of_motion_equal_the_general_ones(tensor):
+def test_constant_vehicle_equations_equal_a_burning_one_with_no_flow(tensor):
+    # the constant type skips the flow terms; a BurningVehicle with mdot = 0 and Idot = 0
+    # forms them (as zeros): the same derivative. (3,) principal moments give the same
+    # derivative as their (3, 3) diagonal.
     I = [[0.1, 0.0, 0.01], [0.0, 2.0, 0.0], [0.01, 0.0, 2.0]] if tensor else [0.1, 2.0, 2.0]
     veh = _vehicle(I_B_kg_m2=I)
     aero = LinearPitchYaw(C_A=0.3, C_Na=10.0, C_ma=-5.0, C_mq=-100.0)
-    general = flat_model(aero, vehicle=veh)
-    how = veh.mass_structure()
-    special = Model(vehicle=veh.specialized(how), planet=general.planet,
-                    atmosphere=general.atmosphere, wind=general.wind, aero=aero,
-                    rates=general.rates)
+    constant = flat_model(aero, vehicle=veh)
+    noflow = BurningVehicle(m_kg=veh.m_kg, I_B_kg_m2=veh.I_B_kg_m2, S_m2=veh.S_m2, L_m=veh.L_m,
+                            L_axes_m=veh.L_axes_m, mdot_kg_s=jnp.asarray(0.0),
+                            Idot_B_kg_m2_s=jnp.zeros((3, 3)), t_ref_s=jnp.asarray(0.0),
+                            m_dry_kg=veh.m_kg, I_dry_B_kg_m2=veh.I_B_kg_m2)
+    models = [constant, replace(constant, "vehicle", noflow)]
+    if not tensor:
+        models.append(replace(constant, "vehicle.I_B_kg_m2", jnp.asarray([0.1, 2.0, 2.0])))
     q = np.array([0.9, 0.1, -0.3, 0.2])
     x = State(r_I=jnp.array([10.0, -5.0, -1000.0]), v_B=jnp.array([300.0, 7.0, -12.0]),
               att=jnp.asarray(q / np.linalg.norm(q)), omega_B=jnp.array([3.0, -0.4, 0.7]))
     C = jnp.array([0.3, -0.2, 0.4, 0.01, -0.05, 0.03])
     f = jax.jit(lambda m: state_derivative(m, x, 2.0, C)[0])
-    for a, b in zip(jax.tree.leaves(f(general)), jax.tree.leaves(f(special))):
-        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-14, atol=1e-14)
+    ref = f(models[0])
+    for other in models[1:]:
+        for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(f(other))):
+            np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-14, atol=1e-14)
 
 
 def test_select_chain_interpolation_equals_numpy_interp():

@@ -17,9 +17,9 @@ import jax
 from tests.helpers import flat_model
 
 from sixdof_jax.aero import BodyCoefficients
-from sixdof_jax.core.integrate import rk4_step
-from sixdof_jax.core.state import initial_state
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.core.rk4 import rk4_step
+from sixdof_jax.env.kinematics import initial_state
+from sixdof_jax.core.airdata import air_data
 from sixdof_jax.io import CaseError, parse_case
 from sixdof_jax.io.case import case_path
 

@@ -85,27 +85,20 @@ def test_impact_with_drag_converges_at_fourth_order():
     assert errs_t[-1] < 1e-6 and errs_x[-1] < 1e-4
 
 
-def test_the_crossing_is_refined_only_for_a_run_that_hits_the_ground(monkeypatch):
-    # Called on concrete values, propagate refines the crossing in a second program, and
-    # only after a run that ended at ground impact; under jit it is part of the one program.
-    # Both must give the same event, and the closed form of the drag-free drop.
+def test_the_crossing_is_the_same_on_values_and_under_jit():
+    # propagate is one program whatever its inputs: called on values or traced under an
+    # outer jit, the same event and the closed form of the drag-free drop; a run that misses
+    # the ground keeps its end state as the event state
     import jax
 
-    from sixdof_jax.core import integrate
-
-    calls = []
-    real = integrate._refine_impact
-    monkeypatch.setattr(integrate, "_refine_impact",
-                        lambda *a: calls.append(1) or real(*a))
     model = flat_model(aero.NoAero())
     kw = dict(dt=0.5, n_steps=40, save_every=40)
     miss = propagate(model, _drop(1000.0, 30.0), **{**kw, "n_steps": 20, "save_every": 20})
-    assert miss.event == "completed" and calls == []  # 10 s of a 14.3 s fall
+    assert miss.event == "completed"  # 10 s of a 14.3 s fall
     np.testing.assert_array_equal(np.asarray(miss.x_event.r_I), np.asarray(miss.x_end.r_I))
     hit = propagate(model, _drop(1000.0, 30.0), **kw)
-    assert hit.event == "ground_impact" and calls == [1]
+    assert hit.event == "ground_impact"
     fused = jax.jit(lambda m, x: propagate(m, x, **kw))(model, _drop(1000.0, 30.0))
-    assert calls == [1]  # traced: refined inside the program
     T = np.sqrt(2 * 1000.0 / G0)
     for tr in (hit, fused):
         assert abs(float(tr.t_event) - T) < 1e-11 * T

@@ -14,11 +14,13 @@ import sixdof_jax  # noqa: F401
 from sixdof_jax import aero
 from sixdof_jax.env.atmosphere import Atmosphere
 from sixdof_jax.env.wind import NoWind
-from sixdof_jax.core.integrate import propagate, rk4_step
+from sixdof_jax.core.integrate import propagate
+from sixdof_jax.core.rk4 import rk4_step
 from sixdof_jax.core.model import Model
 from sixdof_jax.env.planet import Planet
 from sixdof_jax.core.rotations import euler321_to_quat, quat_to_dcm, quat_to_euler321
-from sixdof_jax.core.state import State, geodetic, initial_state
+from sixdof_jax.core.state import State
+from sixdof_jax.env.kinematics import geodetic, initial_state
 from sixdof_jax.core.vehicle import Vehicle
 
 G0 = 9.80665
@@ -254,10 +256,10 @@ def test_vmap_over_states_and_parameters_equals_a_loop():
 @pytest.mark.parametrize("scheme,freeze", [("frozen", "coefficients"), ("frozen", "loads"),
                                            ("standard", "coefficients")])
 def test_rolled_and_written_out_stages_take_the_same_step(scheme, freeze, with_extra):
-    # propagate runs the four RK4 stages as a loop (a smaller program), propagate_batch
-    # writes them out; both are the classical stage sums, so one step agrees to round-off,
-    # with and without a held extra load (jets), and both return the aero at X_n
-    from sixdof_jax.core.integrate import _flat, _rk4_flat
+    # propagate runs the one RK4 stage function in a loop (a smaller program), propagate_batch
+    # writes it out four times; both are the classical stage sums, so one step agrees to
+    # round-off, with and without a held extra load (jets), and both return the aero at X_n
+    from sixdof_jax.core.rk4 import step_flat as _rk4_flat
 
     model = flat_model(LinearPitchYaw(**AERO))
     rng = np.random.default_rng(11)
@@ -287,8 +289,7 @@ def test_gradients_match_central_differences():
     def final_alt(dv, dq, dm, dIyy):
         veh = model.vehicle
         veh = Vehicle(m_kg=veh.m_kg + dm, I_B_kg_m2=veh.I_B_kg_m2.at[1, 1].add(dIyy),
-                      S_m2=veh.S_m2, L_m=veh.L_m, L_axes_m=veh.L_axes_m,
-                      mdot_kg_s=veh.mdot_kg_s, Idot_B_kg_m2_s=veh.Idot_B_kg_m2_s)
+                      S_m2=veh.S_m2, L_m=veh.L_m, L_axes_m=veh.L_axes_m)
         m = Model(vehicle=veh, planet=model.planet, atmosphere=model.atmosphere,
                   wind=model.wind, aero=model.aero, rates=model.rates)
         x = State(r_I=x0.r_I, v_B=x0.v_B.at[2].add(dv), att=x0.att,

@@ -83,7 +83,8 @@ from sixdof_jax._checks import is_concrete, vec3
 from sixdof_jax._pytree import pytree_dataclass, replace
 from sixdof_jax.env.planet import Planet, R_EI, R_VE, ecef_to_geodetic, omega_IE_I
 from sixdof_jax.core.rotations import safe_norm
-from sixdof_jax.core.state import R_IB, State, v_rel_E
+from sixdof_jax.core.state import R_IB, State
+from sixdof_jax.env.kinematics import v_rel_E
 
 __all__ = [
     "FrameReference",

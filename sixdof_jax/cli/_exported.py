@@ -1,6 +1,6 @@
 """Serialized programs for the command line: a warm run skips tracing, not only XLA.
 
-JAX's persistent compilation cache (``sixdof_jax/_cache.py``) is keyed by the lowered
+JAX's persistent compilation cache (``sixdof_jax/cli/_cache.py``) is keyed by the lowered
 program, so a run must trace and lower its programs before it can look them up: for NESC
 case 6 about 1.5 s of Python for the propagator and most of a second for the outputs table,
 more than the cache then saves (docs/speed.md, fifth round). :func:`call` keeps each program
@@ -47,23 +47,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sixdof_jax._cache import _OFF  # the same words as SIXDOF_JAX_CACHE's
+from sixdof_jax import _config
 from sixdof_jax._checks import all_concrete
 
-__all__ = ["ENV_VAR", "enable", "call", "prepare", "settle", "directory"]
+__all__ = ["enable", "call", "prepare", "settle", "directory", "SCALAR_PROGRAM_OPTIONS"]
+
+#: Compiler options of the kept programs that work on one trajectory's scalars: XLA:CPU's
+#: newer (MLIR) fusion emitters pay off in loops over a batch, where they vectorize; on scalar
+#: kernels the older emitters give the same code in less compile time (docs/speed.md).
+SCALAR_PROGRAM_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 _STATE: dict[str, Path | None] = {"dir": None}
-
-
-#: environment variable: ``off`` (or ``0``, ``no``, ``false``, ``none``) keeps the command line
-#: from serializing programs (it then traces every run, as the library does)
-ENV_VAR = "SIXDOF_JAX_EXPORTED"
 
 
 def enable(directory: Path | None) -> Path | None:
     """Keep serialized programs in ``directory`` (``None``: off, the default; also off when
     ``SIXDOF_JAX_EXPORTED=off`` or the ``flatbuffers`` module is missing)."""
-    if os.environ.get(ENV_VAR, "").strip().lower() in _OFF:
+    if not _config.exported_enabled():
         directory = None
     if directory is not None and importlib.util.find_spec("flatbuffers") is None:
         directory = None  # jax.export cannot serialize without it: trace as before

@@ -1,0 +1,99 @@
+"""What ``sixdof run`` computes, through kept programs (:mod:`sixdof_jax.cli._exported`).
+
+The library's functions are plain: every call traces. A command-line run is one short process,
+where tracing the propagator and the outputs table costs more than the run, so here the CLI
+calls the library's compiled pieces (:func:`sixdof_jax.core.integrate.run`, the impact
+refinement, :func:`sixdof_jax.io.outputs.table_program`) through serialized programs, with
+the same arguments the library would pass. With programs not kept (``SIXDOF_JAX_EXPORTED=off``,
+``--no-cache``, a progress bar) each call is the library's own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sixdof_jax.aero.callback import oracle_errors
+from sixdof_jax.cli import _exported
+from sixdof_jax.core import integrate
+from sixdof_jax.core.events import any_ground_impact
+from sixdof_jax.core.impact import refine_impact
+from sixdof_jax.io import outputs
+
+__all__ = ["propagate_case", "trajectory_table", "prepare_table"]
+
+_refine = jax.jit(refine_impact)
+
+
+def _scalar_options():
+    """The kept one-trajectory programs' XLA options (XLA:CPU's; none on other backends)."""
+    return dict(_exported.SCALAR_PROGRAM_OPTIONS) if jax.default_backend() == "cpu" else None
+
+
+def _trajectory_like(x0) -> integrate.Trajectory:
+    z = 0.0
+    return integrate.Trajectory(t=z, x=x0, C=z, aero_status=z, valid=z, status=z, t_event=z,
+                                t_end=z, x_end=x0, n_steps=z, n_out_of_range=z, x_event=x0)
+
+
+def propagate_case(case, *, progress: bool = False):
+    """``sixdof_jax.io.run_case(case)`` for a case that is not coupled: the same arguments
+    (:func:`~sixdof_jax.core.integrate.prepare`), the run and the ground crossing as kept
+    programs, the crossing refined only after a run that hit the ground."""
+    args, settings = integrate.prepare(
+        case.model, case.x0, dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
+        t0=case.t0, scheme=case.scheme, t_final=case.t_final, stop_alt_m=case.stop_alt_m,
+        freeze=case.freeze, progress=progress)
+    if settings.progress is not None or _exported.directory() is None:
+        from sixdof_jax.io import run_case
+
+        return run_case(case, progress=progress)
+    model, x0 = case.model, case.x0
+    before = len(oracle_errors(model.aero))
+    settings = settings._replace(refine=False)
+    like = _trajectory_like(x0)
+    out = _exported.call("propagate", integrate.run, args, {"settings": settings},
+                         out_like=(like, x0) if settings.ground_stop else like,
+                         compiler_options=_scalar_options())
+    traj = out
+    if settings.ground_stop:
+        traj, x_hit = out
+        if any_ground_impact(traj.status):
+            t_event, x_event = _exported.call(
+                "refine_impact", _refine,
+                (model.planet, traj.x_end, traj.t_end, x_hit, traj.t_event, traj.status,
+                 jnp.asarray(case.stop_alt_m, float)), {},
+                out_like=(0.0, x0), compiler_options=_scalar_options())
+            traj = dataclasses.replace(traj, t_event=t_event, x_event=x_event)
+    return integrate.finish(traj, model, before)
+
+
+def trajectory_table(traj, model) -> dict[str, np.ndarray]:
+    """:func:`sixdof_jax.io.outputs.trajectory_table` through a kept program."""
+    cols = _exported.call("table", outputs.table_program,
+                          outputs.table_arguments(model, traj.x, traj.t, traj.C), {},
+                          out_like=outputs.TABLE_LIKE, compiler_options=outputs.TABLE_OPTIONS)
+    return outputs.table_from_columns(cols, traj)
+
+
+def prepare_table(model, x0, n_samples: int) -> bool:
+    """Start compiling :func:`trajectory_table`'s program for ``n_samples`` samples of states
+    like ``x0``, in a background thread, while the trajectory is computed: on a cold cache its
+    compile then overlaps the propagator's instead of following it. Returns whether a thread
+    was started (only where programs are kept)."""
+    n, f8 = int(n_samples), jnp.result_type(float)
+    # on the default device, committed, as a program's outputs are (jit compiles again for
+    # arrays committed to a device when it was compiled for inputs placed nowhere)
+    on = jnp.zeros(()).sharding
+
+    def like(shape, dtype):
+        return jax.ShapeDtypeStruct(shape, dtype, sharding=on)
+
+    xs = jax.tree.map(lambda a: like((n, *np.shape(a)), jnp.result_type(a)), x0)
+    ts, Cs = like((n,), f8), like((n, 6), f8)
+    return _exported.prepare("table", outputs.table_program,
+                             outputs.table_arguments(model, xs, ts, Cs), {},
+                             out_like=outputs.TABLE_LIKE, compiler_options=outputs.TABLE_OPTIONS)

@@ -1,0 +1,114 @@
+"""The state in local terms: geodetic position, Earth-relative velocity, relative Euler angles.
+
+From a :class:`~sixdof_jax.core.state.State` (inertial position and velocity, attitude of B
+in I) to the quantities of the frame chain a user reads or gives (paper eqs. 11-24): the
+geodetic coordinates, the Earth-relative velocity, the 3-2-1 Euler angles of B relative to
+the local vertical V; and :func:`initial_state`, a state from those local terms.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from sixdof_jax._config import require_x64
+from sixdof_jax.core.rotations import dcm_to_euler321, dcm_to_quat, euler321_to_dcm
+from sixdof_jax.core.state import R_IB, State
+from sixdof_jax.env.planet import (Planet, R_EI, R_VE, ecef_to_geodetic, geodetic_to_ecef,
+                                   omega_IE_I)
+
+__all__ = ["Geodetic", "geodetic", "v_rel_E", "euler_rel", "initial_state"]
+
+
+class Geodetic(NamedTuple):
+    lat: jax.Array  #: geodetic latitude Φ [rad]
+    lon: jax.Array  #: longitude λ [rad]
+    alt: jax.Array  #: height above the ellipsoid [m]
+
+
+def geodetic(planet: Planet, r_I, t) -> Geodetic:
+    """Geodetic coordinates of an inertial position at time ``t`` (paper eq. 17, then geodesy)."""
+    r_E = R_EI(planet, t) @ r_I
+    return Geodetic(*ecef_to_geodetic(planet, r_E))
+
+
+def v_rel_E(planet: Planet, r_I, v_I, t):
+    """Earth-relative velocity in E axes: ``R_EI v_I − ω_e × r_E`` (paper eq. 24, sign fixed: docs/design.md §4)."""
+    R = R_EI(planet, t)
+    r_E = R @ r_I
+    return R @ v_I - jnp.cross(omega_IE_I(planet), r_E)
+
+
+def euler_rel(planet: Planet, x: State, t):
+    """"Relative" 3-2-1 Euler angles of B with respect to the local vertical V. -> (3,)."""
+    g = geodetic(planet, x.r_I, t)
+    R_VB = R_VE(planet, g.lat, g.lon) @ R_EI(planet, t) @ R_IB(x)
+    return dcm_to_euler321(R_VB)
+
+
+def initial_state(
+    planet: Planet,
+    *,
+    lat,
+    lon,
+    alt,
+    v_NED,
+    euler,
+    omega_B,
+    rates: str = "inertial",
+    attitude: str = "quaternion",
+    t0=0.0,
+    north=0.0,
+    east=0.0,
+) -> State:
+    """A state from local terms.
+
+    Arguments:
+        planet: the planet.
+        lat, lon: geodetic latitude and longitude [rad] (ignored on a flat Earth).
+        alt: geodetic height [m].
+        v_NED: (3,) Earth-relative velocity in the local NED frame [m/s].
+        euler: (3,) relative 3-2-1 Euler angles ``(φ, θ, ψ)`` of B w.r.t. V [rad].
+        omega_B: (3,) body rates [rad/s]: inertial (``rates="inertial"``, as in the NESC
+            cases) or relative to the rotating Earth (``rates="relative"``).
+        attitude: ``"quaternion"`` (default) or ``"euler"`` (the paper's equation 4 state).
+        t0: epoch offset [s]: the time at which E has rotated by ω_e t0 from I.
+        north, east: on a flat Earth, the initial position on the ground plane [m].
+
+    Returns:
+        A :class:`State`.
+    """
+    if rates not in ("inertial", "relative"):
+        raise ValueError(f"rates={rates!r} is not one of ('inertial', 'relative')")
+    if attitude not in ("quaternion", "euler"):
+        raise ValueError(f"attitude={attitude!r} is not one of ('quaternion', 'euler')")
+    require_x64()
+    f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
+    return _initial_state(planet, f(lat), f(lon), f(alt), f(v_NED), f(euler), f(omega_B),
+                          f(t0), f(north), f(east), rates=rates, attitude=attitude)
+
+
+# one compiled program: run eagerly (a case being loaded), the frame chain below is some forty
+# small operations, each a compile of its own
+@functools.partial(jax.jit, static_argnames=("rates", "attitude"))
+def _initial_state(planet, lat, lon, alt, v_NED, euler, omega_B, t0, north, east, *, rates,
+                   attitude) -> State:
+    if planet.is_flat:
+        r_E = jnp.stack([north, east, -alt])
+    else:
+        r_E = geodetic_to_ecef(planet, lat, lon, alt)
+    R_IE = R_EI(planet, t0).T
+    R_EV = R_VE(planet, lat, lon).T
+    R_VB = euler321_to_dcm(euler[0], euler[1], euler[2])
+    R_IB_ = R_IE @ R_EV @ R_VB
+    r_I = R_IE @ r_E
+    # inertial velocity = Earth-relative velocity + ω_e × r
+    v_I = R_IE @ (R_EV @ v_NED) + jnp.cross(omega_IE_I(planet), r_I)
+    v_B = R_IB_.T @ v_I
+    if rates == "relative":
+        omega_B = omega_B + R_IB_.T @ omega_IE_I(planet)
+    att = dcm_to_quat(R_IB_) if attitude == "quaternion" else dcm_to_euler321(R_IB_)
+    return State(r_I=r_I, v_B=v_B, att=att, omega_B=omega_B)
