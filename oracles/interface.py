@@ -74,7 +74,7 @@ class OracleRequest(NamedTuple):
     """One step's question to an oracle (numpy values on the oracle side).
 
     ``pose`` is present when the propagator runs the CFD frame chain
-    (:func:`sixdof_jax.cfd.frames.cfd_pose`): a dict of arrays ``R_OF`` (3, 3), ``omega_rel_F``,
+    (:func:`sixdof_jax.env.frames.cfd_pose`): a dict of arrays ``R_OF`` (3, 3), ``omega_rel_F``,
     ``r_O``, ``r_g_O``, ``v_g_O`` (dimensional, SI) and their nondimensional ``*_nd``
     versions plus ``t_nd``. ``jets`` holds the plenum ratios ``PR``, ``TR`` (eqs 26–27: the
     plenum total pressure and the total temperature over the freestream static values, arrays

@@ -1,6 +1,6 @@
 """Nodal loads → POST2 coefficients on the oracle side (numpy; paper eq 28 and III.D.4).
 
-The same arithmetic as ``sixdof_jax/cfd/frames.py`` (``integrate_nodal_loads``,
+The same arithmetic as ``sixdof_jax/env/frames.py`` (``integrate_nodal_loads``,
 ``grid_coefficients``, ``coefficients_F_to_B``, ``rescale_coefficients``), written again in
 numpy because ``oracles`` never imports ``sixdof_jax``; ``tests/oracles/test_fun3d.py`` checks
 the two agree.

@@ -40,7 +40,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax._pytree import replace
-from sixdof_jax.core.state import State, euler_rel, initial_state
+from sixdof_jax.core.state import State
+from sixdof_jax.env.kinematics import euler_rel, initial_state
 from sixdof_jax.env.planet import R_EI, R_VE, ecef_to_geodetic
 from sixdof_jax.io.reader import CaseError, Table, typename
 
@@ -248,7 +249,8 @@ def _apply_initial(model, x0: State, t0, deltas) -> State:
     r_E = R @ x0.r_I
     lat, lon, alt = ecef_to_geodetic(planet, r_E)
     R_VE_ = R_VE(planet, lat, lon)
-    from sixdof_jax.core.state import R_IB, v_rel_E
+    from sixdof_jax.core.state import R_IB
+    from sixdof_jax.env.kinematics import v_rel_E
 
     v_NED = R_VE_ @ v_rel_E(planet, x0.r_I, R_IB(x0) @ x0.v_B, t0)
     euler = euler_rel(planet, x0, t0)

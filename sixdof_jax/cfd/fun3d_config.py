@@ -3,7 +3,7 @@
 A FUN3D server (``sixdof serve --oracle fun3d``) needs the CG in grid coordinates, the
 reference area and length in grid units and the CFD freestream's dynamic pressure
 (``oracles/fun3d/served.py``). The JAX side knows them from
-:func:`sixdof_jax.cfd.frames.make_reference`; :func:`fun3d_config` writes them as the init
+:func:`sixdof_jax.env.frames.make_reference`; :func:`fun3d_config` writes them as the init
 config of :class:`sixdof_jax.aero.remote.RemoteOracle`.
 """
 
@@ -20,7 +20,7 @@ def fun3d_config(ref, *, S_m2, rho_ref, mach_ref, jets=None, body: int = 1) -> d
     """The served FUN3D backend's init config (JSON-able).
 
     Arguments:
-        ref: the :class:`~sixdof_jax.cfd.frames.FrameReference` of the run (``r_cg_F`` [m],
+        ref: the :class:`~sixdof_jax.env.frames.FrameReference` of the run (``r_cg_F`` [m],
             ``L_grid`` grid units per ``L_ref`` metres, ``a_ref`` [m/s]).
         S_m2: the vehicle's reference area [m²].
         rho_ref, mach_ref: density [kg/m³] and Mach number of the CFD's freestream (FUN3D's

@@ -41,7 +41,7 @@ from math import comb
 import jax
 import jax.numpy as jnp
 
-from sixdof_jax.cfd.frames import FrameReference, cfd_pose, grid_transform_nd
+from sixdof_jax.env.frames import FrameReference, cfd_pose, grid_transform_nd
 from sixdof_jax.core.rotations import quat_conj, quat_exp, quat_log, quat_mul, quat_to_dcm
 from sixdof_jax.core.state import State
 
@@ -261,12 +261,12 @@ def substep_poses(planet, xa: State, xb: State, t_a, dt, k: int, ref: FrameRefer
     Arguments:
         planet: the planet; xa, xb, dt, k, order, acc_a, acc_b: as :func:`substep_states`.
         t_a: time of ``xa`` [s].
-        ref: the frame chain's :class:`~sixdof_jax.cfd.frames.FrameReference`.
+        ref: the frame chain's :class:`~sixdof_jax.env.frames.FrameReference`.
 
     Returns:
-        ``(poses, T_nd)``: a :class:`~sixdof_jax.cfd.frames.CFDPose` with a leading (k,) axis
+        ``(poses, T_nd)``: a :class:`~sixdof_jax.env.frames.CFDPose` with a leading (k,) axis
         and the (k, 4, 4) grid transforms (grid units, grid → O) of
-        :func:`~sixdof_jax.cfd.frames.grid_transform_nd`.
+        :func:`~sixdof_jax.env.frames.grid_transform_nd`.
     """
     xs = substep_states(xa, xb, dt, k, order=order, acc_a=acc_a, acc_b=acc_b)
     ts = t_a + dt * jnp.arange(1, k + 1, dtype=float) / k

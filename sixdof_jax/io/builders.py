@@ -23,7 +23,8 @@ import numpy as np
 
 from sixdof_jax import aero as _aero
 from sixdof_jax.core.integrate import FREEZES, SCHEMES
-from sixdof_jax.core.state import State, initial_state
+from sixdof_jax.core.state import State
+from sixdof_jax.env.kinematics import initial_state
 from sixdof_jax.core.vehicle import Vehicle, VehicleError
 from sixdof_jax.env import wind as _wind
 from sixdof_jax.env.atmosphere import Atmosphere

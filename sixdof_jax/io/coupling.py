@@ -76,7 +76,7 @@ def coupling(t: Table, *, freeze_default: str, model, x0, t0: float):
     """``[coupling]`` -> ``(Coupling, aero)``: ``aero`` is ``model.aero`` wrapped in a
     :class:`~sixdof_jax.aero.jet_interaction.JetInteraction` when ``K_F``/``K_M`` are given."""
     from sixdof_jax.cfd.coupled import Coupling
-    from sixdof_jax.cfd.frames import make_reference
+    from sixdof_jax.env.frames import make_reference
     from sixdof_jax.cfd.interpolate import ORDERS
     from sixdof_jax.cfd.jets import Jets
 
@@ -128,7 +128,7 @@ def coupling(t: Table, *, freeze_default: str, model, x0, t0: float):
                               L_axes_m=veh.L_axes_m)
     ref = None
     if any(t.has(key) for key in ("L_grid", "r_cg_F_m", "a_ref_m_s")):
-        from sixdof_jax.env.airdata import air_data
+        from sixdof_jax.core.airdata import air_data
 
         L_grid = t.number("L_grid", default=1.0, positive=True)
         r_cg = t.array("r_cg_F_m", [(3,)]) if t.has("r_cg_F_m") else np.zeros(3)
@@ -210,7 +210,7 @@ def case_history(case, model=None):
     from sixdof_jax.aero.base import AeroContext
     from sixdof_jax.aero.jet_interaction import JetInteraction
     from sixdof_jax.cfd.startup import history
-    from sixdof_jax.env.airdata import air_data
+    from sixdof_jax.core.airdata import air_data
 
     spec = case.startup
     if spec is None:

@@ -135,7 +135,7 @@ def test_batch_ground_impacts_equal_single_runs(disperse_planet):
     # the single runs, on a rotating ellipsoid, with the planet shared or dispersed
     import dataclasses
 
-    from sixdof_jax.core.state import initial_state
+    from sixdof_jax.env.kinematics import initial_state
     from sixdof_jax.env.atmosphere import Atmosphere
     from sixdof_jax.env.planet import Planet
     from sixdof_jax.env.wind import NoWind

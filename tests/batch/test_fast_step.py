@@ -19,7 +19,7 @@ from sixdof_jax.core.eom import aero_coefficients, state_derivative
 from sixdof_jax.core.model import Model
 from sixdof_jax.core.rotations import quat_to_dcm
 from sixdof_jax.core.state import State
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.core.airdata import air_data
 from sixdof_jax.env.atmosphere import Atmosphere
 from sixdof_jax.env.planet import R_EI, R_VE, Planet, ecef_to_geodetic
 from sixdof_jax.env.wind import SteadyWind

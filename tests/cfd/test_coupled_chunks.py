@@ -22,7 +22,7 @@ from sixdof_jax.cfd import coupled as cd
 from sixdof_jax.cfd import jets as J
 from sixdof_jax.cfd import startup
 from sixdof_jax.cfd.runlog import carry_from_json, carry_to_json
-from sixdof_jax.core.state import initial_state
+from sixdof_jax.env.kinematics import initial_state
 from tests.helpers import LinearPitchYaw, finner_vehicle, flat_model
 
 DT, K, N_HIST, N_FREE, CHUNK = 4e-4, 2, 4, 5, 3  # history rows 0-3 cross the boundary at 3

@@ -1,7 +1,7 @@
 """The coupled driver through the callback bridge on the FUN3D backend over the fake ``fun3d``.
 
 What the solver is handed at every substep is checked against the frame chain
-(``sixdof_jax.cfd.frames.cfd_pose``) evaluated here on the interpolated substep states: grid
+(``sixdof_jax.env.frames.cfd_pose``) evaluated here on the interpolated substep states: grid
 units, grid → O (F → O), and the CG of the grid landing on the CG position in O. The jet
 boundary values it gets are the driver's ramped ratios; the coefficients it returns are the
 ANF surrogate's at the request's flight condition up to the fake's finite-difference motion.
@@ -18,18 +18,18 @@ import sixdof_jax  # noqa: F401  (x64)
 import jax
 import jax.numpy as jnp
 
+from tests.fun3d_helpers import FAKE, MOVING, _nml
 from tests.helpers import flat_model
-from tests.oracles.test_fun3d import FAKE, MOVING, _nml
 
 from oracles.fun3d import Fun3dBackend
 from oracles.surrogates import anf
 from sixdof_jax.aero import Callback
 from sixdof_jax.cfd import jets as J
 from sixdof_jax.cfd.coupled import Coupling, propagate_coupled
-from sixdof_jax.cfd.frames import cfd_pose, grid_transform_nd, make_reference
+from sixdof_jax.env.frames import cfd_pose, grid_transform_nd, make_reference
 from sixdof_jax.cfd.interpolate import substep_states
-from sixdof_jax.core.state import initial_state
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.env.kinematics import initial_state
+from sixdof_jax.core.airdata import air_data
 
 D, K, DT, N = 0.03, 3, 2e-4, 4
 

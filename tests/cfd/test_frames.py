@@ -1,4 +1,4 @@
-"""Tests for sixdof_jax.cfd.frames: the CFD frame chain (paper eqs 11–24, 28); loads: test_loads.py.
+"""Tests for sixdof_jax.env.frames: the CFD frame chain (paper eqs 11–24, 28); loads: test_loads.py.
 
 References: closed forms written out here (eq 13 for R_PV0, eq 14 for R_VE, eq 5 for R_VB, the
 180° turns), the paper's route through V (geodetic latitude and longitude of the current
@@ -26,7 +26,8 @@ from tests.helpers import paper_eq5
 from sixdof_jax.cfd import frames as fr
 from sixdof_jax.env.planet import R_EI, R_VE, Planet
 from sixdof_jax.core.rotations import dcm_to_euler321, euler321_to_dcm, quat_exp, quat_mul, quat_to_dcm
-from sixdof_jax.core.state import State, R_IB, euler_rel, initial_state, v_rel_E
+from sixdof_jax.core.state import State, R_IB
+from sixdof_jax.env.kinematics import euler_rel, initial_state, v_rel_E
 
 OMEGA_E = 7.292115e-5
 PLANETS = {

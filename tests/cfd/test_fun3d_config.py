@@ -6,9 +6,9 @@ import pytest
 
 import sixdof_jax  # noqa: F401  (x64)
 from sixdof_jax.cfd import jets as J
-from sixdof_jax.cfd.frames import make_reference
+from sixdof_jax.env.frames import make_reference
 from sixdof_jax.cfd.fun3d_config import fun3d_config
-from sixdof_jax.core.state import initial_state
+from sixdof_jax.env.kinematics import initial_state
 from sixdof_jax.env.planet import Planet
 
 

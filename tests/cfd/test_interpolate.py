@@ -21,11 +21,12 @@ from tests.helpers import flat_model
 
 from sixdof_jax.aero import Surrogate
 from sixdof_jax.cfd import interpolate as ip
-from sixdof_jax.cfd.frames import cfd_pose, grid_transform_nd, make_reference
+from sixdof_jax.env.frames import cfd_pose, grid_transform_nd, make_reference
 from sixdof_jax.core.eom import aero_coefficients
 from sixdof_jax.core.integrate import propagate
 from sixdof_jax.core.rotations import quat_exp, quat_mul, quat_to_dcm
-from sixdof_jax.core.state import State, initial_state
+from sixdof_jax.core.state import State
+from sixdof_jax.env.kinematics import initial_state
 
 MODEL = flat_model(Surrogate.default("anf"))
 X0 = initial_state(MODEL.planet, lat=0.0, lon=0.0, alt=1000.0, v_NED=[680.0, 0.0, 0.0],

@@ -23,7 +23,7 @@ from sixdof_jax.aero.jet_interaction import JetInteraction
 from sixdof_jax.cfd import jets as J
 from sixdof_jax.cfd.coupled import Coupling, propagate_coupled
 from sixdof_jax.core.rotations import quat_to_dcm
-from sixdof_jax.core.state import initial_state
+from sixdof_jax.env.kinematics import initial_state
 
 P_INF, T_INF = 101325.0, 288.15
 GAM = 1.4
@@ -145,7 +145,7 @@ def test_momentum_bookkeeping_adds_up(jet_run):
     p_inf = 2.0e6 / float(tr.PR[1, -1, 0])
     F = _thrust_reference(2.0e6, p_inf, 2e-5)
     from sixdof_jax.aero.base import AeroContext, loads_B
-    from sixdof_jax.env.airdata import air_data
+    from sixdof_jax.core.airdata import air_data
 
     for n in (1, 3):
         tr_x = type(tr.x)(*(np.asarray(getattr(tr.x, f))[n] for f in ("r_I", "v_B", "att",

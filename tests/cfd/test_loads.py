@@ -1,4 +1,4 @@
-"""Tests for the loads side of sixdof_jax.cfd.frames: coefficients in F and B, Q/Q_ref, nodal loads.
+"""Tests for the loads side of sixdof_jax.env.frames: coefficients in F and B, Q/Q_ref, nodal loads.
 
 References: hand-written body/grid axis flips (180° about y), the dimensional identity
 ``Q_ref S C_cfd = Q S C`` (docs/design.md section 4), and a closed-form crossflow pressure on

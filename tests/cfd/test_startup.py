@@ -22,8 +22,8 @@ from sixdof_jax.aero import Callback
 from sixdof_jax.cfd import startup
 from sixdof_jax.cfd.coupled import Coupling, propagate_coupled
 from sixdof_jax.core.eom import state_derivative
-from sixdof_jax.core.state import initial_state
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.env.kinematics import initial_state
+from sixdof_jax.core.airdata import air_data
 
 C_A, C_NA, C_MA, C_MQ = 0.3, 10.0, -20.0, -200.0
 TAU, DT = 4e-3, 5e-4

@@ -10,13 +10,14 @@ from tests.helpers import finner_vehicle
 
 import sixdof_jax  # noqa: F401
 from sixdof_jax import aero
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.core.airdata import air_data
 from sixdof_jax.env.atmosphere import Atmosphere
 from sixdof_jax.env.wind import NoWind, SteadyWind
 from sixdof_jax.core.model import Model
 from sixdof_jax.env.planet import Planet
 from sixdof_jax.core.rotations import euler321_to_quat, quat_to_dcm
-from sixdof_jax.core.state import State, initial_state
+from sixdof_jax.core.state import State
+from sixdof_jax.env.kinematics import initial_state
 
 P, T = 101325.0, 288.15
 R_AIR, GAMMA = 287.05287, 1.4

@@ -26,7 +26,8 @@ from sixdof_jax.io import (
     parse_case,
 )
 from sixdof_jax.core.rotations import euler321_to_dcm
-from sixdof_jax.core.state import R_IB, euler_rel
+from sixdof_jax.core.state import R_IB
+from sixdof_jax.env.kinematics import euler_rel
 from sixdof_jax.env.wind import LinearShearWind, ProfileWind
 
 DEG = math.pi / 180.0

@@ -131,7 +131,7 @@ def test_a_callback_oracle_runs_as_usual(kept):
 
 
 def test_initial_state_through_a_kept_program(kept):
-    from sixdof_jax.core.state import initial_state
+    from sixdof_jax.env.kinematics import initial_state
     from sixdof_jax.env.planet import Planet
 
     kw = dict(lat=0.3, lon=-1.1, alt=9000.0, v_NED=[100.0, -20.0, 5.0], euler=[0.1, 0.2, 0.3],

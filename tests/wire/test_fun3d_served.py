@@ -36,13 +36,13 @@ from sixdof_jax.aero.callback import clear_oracle_errors, oracle_errors
 from sixdof_jax.aero.remote import RemoteOracle
 from sixdof_jax.cfd import jets as J
 from sixdof_jax.cfd.coupled import Coupling, propagate_coupled
-from sixdof_jax.cfd.frames import cfd_pose, grid_transform_nd, make_reference
+from sixdof_jax.env.frames import cfd_pose, grid_transform_nd, make_reference
 from sixdof_jax.cfd.fun3d_config import fun3d_config
 from sixdof_jax.cfd.interpolate import substep_states
 from sixdof_jax.cfd.startup import history
 from sixdof_jax.core.events import COMPLETED, ORACLE_FAILED
-from sixdof_jax.core.state import initial_state
-from sixdof_jax.env.airdata import air_data
+from sixdof_jax.env.kinematics import initial_state
+from sixdof_jax.core.airdata import air_data
 from tests.helpers import flat_model
 from tests.oracles.test_fun3d import FAKE, MOVING, _nml
 
