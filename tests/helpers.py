@@ -100,3 +100,31 @@ def reference_rhs_flat(m, I, S, d, rho, g0, C_A, C_Na, C_ma, C_mq):
         return np.concatenate([R @ v, vdot, qdot, wdot])
 
     return f
+
+
+# --- a flat-Earth drop of the ANF as a case dict, and a TOML writer for such dicts ----------
+
+FLAT_DROP = {"vehicle": {"use": "anf"}, "planet": {"model": "flat"},
+             "atmosphere": {"model": "constant", "p_Pa": 101325.0, "T_K": 288.15},
+             "aero": {"model": "surrogate", "name": "anf", "rates": "inertial"},
+             "initial": {"north_m": 0.0, "east_m": 0.0, "alt_m": 1000.0,
+                         "v_NED_m_s": [50.0, 0.0, 0.0]},
+             "integration": {"dt_s": 100.0, "n_steps": 1}}
+
+
+def case_toml(data: dict) -> str:
+    """A tiny TOML writer for the flat tables of a case given as a dict."""
+    lines = []
+    for t, kv in data.items():
+        lines.append(f"[{t}]")
+        for k, v in kv.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(v):
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)

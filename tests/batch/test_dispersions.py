@@ -14,13 +14,9 @@ from scipy import stats as sps
 import sixdof_jax as sj
 from sixdof_jax.batch import dispersions as D
 from sixdof_jax.io import CaseError
+from tests.helpers import FLAT_DROP, case_toml
 
-FLAT_DROP = {"vehicle": {"use": "anf"}, "planet": {"model": "flat"},
-             "atmosphere": {"model": "constant", "p_Pa": 101325.0, "T_K": 288.15},
-             "aero": {"model": "surrogate", "name": "anf", "rates": "inertial"},
-             "initial": {"north_m": 0.0, "east_m": 0.0, "alt_m": 1000.0,
-                         "v_NED_m_s": [50.0, 0.0, 0.0]},
-             "integration": {"dt_s": 100.0, "n_steps": 1}}
+_toml = case_toml  # the Monte Carlo tests still import it from here
 
 DISP = (D.Dispersion("a", "uniform", lo=-1.0, hi=3.0),
         D.Dispersion("b", "truncnormal", mean=0.5, sigma=2.0, lo=-1.0, hi=4.0),
@@ -145,31 +141,14 @@ def test_bad_dispersions_name_the_key(table, key, words):
 def test_a_case_file_with_a_dispersions_table_loads(tmp_path):
     import tomllib
 
-    text = _toml(FLAT_DROP) + '\n[dispersions]\n"vehicle.m_kg" = {dist = "normal", sigma = 0.01}\n'
+    text = case_toml(FLAT_DROP) + ('\n[dispersions]\n'
+                                   '"vehicle.m_kg" = {dist = "normal", sigma = 0.01}\n')
     p = tmp_path / "drop.toml"
     p.write_text(text)
     assert tomllib.loads(text)["dispersions"]
     case = sj.load_case(p)
     out = D.load_dispersions(case)
     assert len(out) == 1 and out[0].target == "vehicle.m_kg"
-
-
-def _toml(data: dict) -> str:
-    """A tiny TOML writer for the flat tables of these tests."""
-    lines = []
-    for t, kv in data.items():
-        lines.append(f"[{t}]")
-        for k, v in kv.items():
-            lines.append(f"{k} = {_val(v)}")
-    return "\n".join(lines) + "\n"
-
-
-def _val(v):
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_val(x) for x in v) + "]"
-    return repr(v)
 
 
 def test_atmosphere_scales_in_closed_form():
