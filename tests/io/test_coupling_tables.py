@@ -1,9 +1,8 @@
 """The case-file tables of the coupled driver, [coupling] and [startup] (docs/cases.md).
 
 The shipped anf_rcs_pulse case's values arrive where the schema says, and each bad value is a
-CaseError naming ``[table] key`` and what is accepted (parsing only). One short run of the
-case (two history steps, three free ones) through ``sixdof run``: the outputs have one row per
-request at the closed-form times ``t0 + (i − n_hist) dt``.
+CaseError naming ``[table] key`` and what is accepted (parsing only). A short run of the case
+through ``sixdof run``: tests/cli/test_run_coupled.py.
 """
 
 import copy
@@ -128,31 +127,3 @@ def test_coupling_table_must_be_a_table(data):
         _parse(data, lambda d: d.update(coupling=3))
     assert math.isfinite(load_case("anf_rcs_pulse").dt)
 
-
-def test_sixdof_run_of_a_coupled_case_writes_its_outputs(data, tmp_path, capsys):
-    import json
-
-    from sixdof_jax.cli import main as cli_main
-
-    text = case_path("anf_rcs_pulse").read_text()
-    for old, new in (("n_steps = 60", "n_steps = 3"), ("n_hist = 8", "n_hist = 2"),
-                     ("\nk = 4 ", "\nk = 2 ")):
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    path = tmp_path / "short.toml"
-    path.write_text(text)
-    rc = cli_main(["run", str(path), "--out", str(tmp_path / "out"), "--no-cache"])
-    out = capsys.readouterr().out
-    assert rc == 0, out
-    assert "coupled driver: k = 2 substeps per step" in out and "2 startup history" in out
-    summ = json.loads((tmp_path / "out" / "summary.json").read_text())
-    dt = data["integration"]["dt_s"]
-    assert summ["event"] == "completed" and summ["n_samples"] == 5 and summ["n_steps"] == 5
-    assert summ["t_end_s"] == pytest.approx(3 * dt, rel=1e-12)
-    import csv
-
-    with open(tmp_path / "out" / "trajectory.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    t = np.array([float(r["t_s"]) for r in rows])
-    np.testing.assert_allclose(t, (np.arange(5) - 2) * dt, rtol=0, atol=1e-15)
-    assert all(math.isfinite(float(r["C_M"])) for r in rows)
