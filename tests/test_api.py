@@ -76,10 +76,13 @@ def test_replace_is_differentiable_through_a_leaf():
 
     # forward mode: one input, and a third of reverse mode's compile (reverse mode through
     # propagate is tested in tests/core/test_integrate.py and tests/aero/test_oracles.py)
-    g = jax.jacfwd(f)(jnp.asarray(0.1))
     # the altitude carries ~1e-9 m of geodesy round-off; a step of 1e-2 in C_D moves it by
     # ~4e-4 m, so the central difference is good to ~1e-6 (its h^2 term is smaller still)
     h = 1e-2
-    fd = (f(0.1 + h) - f(0.1 - h)) / (2 * h)
+    # one compiled program gives the derivative at 0.1 and the values at 0.1 +- h
+    jvp = jax.jit(jax.vmap(lambda c: jax.jvp(f, (c,), (jnp.ones_like(c),))))
+    alt, dalt = jvp(jnp.asarray([0.1, 0.1 + h, 0.1 - h]))
+    g = dalt[0]
+    fd = (alt[1] - alt[2]) / (2 * h)
     assert float(g) > 0.0
     np.testing.assert_allclose(float(g), float(fd), rtol=1e-5)
