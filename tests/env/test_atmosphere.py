@@ -214,9 +214,9 @@ def test_grad_mid_layer_vs_hydrostatics_and_finite_differences():
 def test_grad_wrt_parameters_has_no_nan():
     # Each layer, isothermal ones included: no NaN leaks from the unused power-law branch.
     h = geometric(0.5 * (H_BASE_M[:-1] + H_BASE_M[1:]))
+    d_rho = jax.jit(jax.vmap(jax.grad(lambda atm, x: air_state(atm, x).rho), in_axes=(None, 0)))
     for model in (Atmosphere.us76(), Atmosphere.exponential(), Atmosphere.sea_level()):
-        d_rho = jax.jit(jax.vmap(jax.grad(lambda atm, x: air_state(atm, x).rho), in_axes=(None, 0)))
-        g = d_rho(model, h)
+        g = d_rho(model, h)  # one trace per model kind (the kind is static)
         for leaf in jax.tree.leaves(g):
             assert np.all(np.isfinite(np.asarray(leaf)))
 
