@@ -260,5 +260,5 @@ def _runner(exp, name, compiler_options):
     def run(*ls):
         return exp.call(*ls)
 
-    run.__name__ = name  # names the persistent-cache entry ("jit_<name>-...")
+    run.__name__ = f"kept_{name}"  # names the persistent-cache entry ("jit_kept_<name>-...")
     return jax.jit(run, compiler_options=compiler_options)

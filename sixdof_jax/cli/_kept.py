@@ -2,9 +2,10 @@
 
 The library's functions are plain: every call traces. A command-line run is one short process,
 where tracing the propagator and the outputs table costs more than the run, so here the CLI
-calls the library's compiled pieces (:func:`sixdof_jax.core.integrate.run`, the impact
-refinement, :func:`sixdof_jax.io.outputs.table_program`) through serialized programs, with
-the same arguments the library would pass. With programs not kept (``SIXDOF_JAX_EXPORTED=off``,
+calls the library's compiled pieces (the initial state's program, :func:`sixdof_jax.core.
+integrate.run`, the impact refinement, :func:`sixdof_jax.io.outputs.table_program`) through
+serialized programs, with the same arguments the library would pass (its ``*_arguments`` and
+``prepare`` functions). With programs not kept (``SIXDOF_JAX_EXPORTED=off``,
 ``--no-cache``, a progress bar) each call is the library's own.
 """
 
@@ -21,9 +22,11 @@ from sixdof_jax.cli import _exported
 from sixdof_jax.core import integrate
 from sixdof_jax.core.events import any_ground_impact
 from sixdof_jax.core.impact import refine_impact
+from sixdof_jax.core.state import State
+from sixdof_jax.env import kinematics
 from sixdof_jax.io import outputs
 
-__all__ = ["propagate_case", "trajectory_table", "prepare_table"]
+__all__ = ["initial_state", "propagate_case", "trajectory_table", "prepare_table"]
 
 _refine = jax.jit(refine_impact)
 
@@ -37,6 +40,15 @@ def _trajectory_like(x0) -> integrate.Trajectory:
     z = 0.0
     return integrate.Trajectory(t=z, x=x0, C=z, aero_status=z, valid=z, status=z, t_event=z,
                                 t_end=z, x_end=x0, n_steps=z, n_out_of_range=z, x_event=x0)
+
+
+def initial_state(planet, **kw) -> State:
+    """:func:`sixdof_jax.env.kinematics.initial_state` through a kept program (what
+    ``load_case(..., initial_state=...)`` calls for the case's ``[initial]`` table)."""
+    args, static = kinematics.initial_state_arguments(planet, **kw)
+    return _exported.call("initial_state", kinematics.initial_state_program, args, static,
+                          out_like=State(r_I=0.0, v_B=0.0, att=0.0, omega_B=0.0),
+                          compiler_options=_scalar_options())
 
 
 def propagate_case(case, *, progress: bool = False):

@@ -36,20 +36,20 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
+    from sixdof_jax.cli import _kept
     from sixdof_jax.cli._cache import enable_compilation_cache
     from sixdof_jax.io import CaseError, load_case
 
     enable_compilation_cache(not getattr(args, "no_cache", False))
 
     try:
-        case = load_case(args.case)
+        case = load_case(args.case, initial_state=_kept.initial_state)
     except CaseError as e:
         _err(str(e))
         return 2
 
     import jax
 
-    from sixdof_jax.cli import _kept
     from sixdof_jax.io import outputs, plots, run_case
 
     try:

@@ -20,7 +20,8 @@ from sixdof_jax.core.state import R_IB, State
 from sixdof_jax.env.planet import (Planet, R_EI, R_VE, ecef_to_geodetic, geodetic_to_ecef,
                                    omega_IE_I)
 
-__all__ = ["Geodetic", "geodetic", "v_rel_E", "euler_rel", "initial_state"]
+__all__ = ["Geodetic", "geodetic", "v_rel_E", "euler_rel", "initial_state",
+           "initial_state_arguments", "initial_state_program"]
 
 
 class Geodetic(NamedTuple):
@@ -81,21 +82,39 @@ def initial_state(
     Returns:
         A :class:`State`.
     """
+    args, static = initial_state_arguments(
+        planet, lat=lat, lon=lon, alt=alt, v_NED=v_NED, euler=euler, omega_B=omega_B,
+        rates=rates, attitude=attitude, t0=t0, north=north, east=east)
+    return initial_state_program(*args, **static)
+
+
+def initial_state_arguments(planet: Planet, *, lat, lon, alt, v_NED, euler, omega_B,
+                            rates: str = "inertial", attitude: str = "quaternion", t0=0.0,
+                            north=0.0, east=0.0) -> tuple[tuple, dict]:
+    """:func:`initial_state`'s arguments checked and converted: ``(args, static)`` for
+    ``initial_state_program(*args, **static)`` (the command line runs it as a kept program).
+
+    Raises:
+        RuntimeError: JAX's double precision is off.
+        ValueError: an unknown ``rates`` or ``attitude``.
+    """
+    require_x64()
     if rates not in ("inertial", "relative"):
         raise ValueError(f"rates={rates!r} is not one of ('inertial', 'relative')")
     if attitude not in ("quaternion", "euler"):
         raise ValueError(f"attitude={attitude!r} is not one of ('quaternion', 'euler')")
-    require_x64()
     f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
-    return _initial_state(planet, f(lat), f(lon), f(alt), f(v_NED), f(euler), f(omega_B),
-                          f(t0), f(north), f(east), rates=rates, attitude=attitude)
+    return ((planet, f(lat), f(lon), f(alt), f(v_NED), f(euler), f(omega_B), f(t0), f(north),
+             f(east)), dict(rates=rates, attitude=attitude))
 
 
 # one compiled program: run eagerly (a case being loaded), the frame chain below is some forty
 # small operations, each a compile of its own
 @functools.partial(jax.jit, static_argnames=("rates", "attitude"))
-def _initial_state(planet, lat, lon, alt, v_NED, euler, omega_B, t0, north, east, *, rates,
-                   attitude) -> State:
+def initial_state_program(planet, lat, lon, alt, v_NED, euler, omega_B, t0, north, east, *,
+                          rates, attitude) -> State:
+    """The compiled body of :func:`initial_state` (arguments from
+    :func:`initial_state_arguments`)."""
     if planet.is_flat:
         r_E = jnp.stack([north, east, -alt])
     else:

@@ -381,7 +381,7 @@ def integration(t: Table) -> dict[str, Any]:
 
 
 
-def initial(t: Table, planet: Planet, integ: dict) -> State:
+def initial(t: Table, planet: Planet, integ: dict, make_state=None) -> State:
     """``[initial]``: position, Earth-relative velocity, attitude and rates -> a State."""
     flat = planet.is_flat
     pos = ["north_m", "north_ft", "east_m", "east_ft"] if flat else ["lat_deg", "lon_deg"]
@@ -434,7 +434,7 @@ def initial(t: Table, planet: Planet, integ: dict) -> State:
     _, omega = t.array_alternatives({"omega_B_deg_s": DEG, "omega_B_rad_s": 1.0}, [(3,)])
     omega = np.zeros(3) if omega is None else omega
     frame = t.string("omega_frame", default="inertial", choices=OMEGA_FRAMES)
-    return initial_state(
+    return (initial_state if make_state is None else make_state)(
         planet, lat=lat * DEG, lon=lon * DEG, alt=alt, v_NED=v_NED, euler=euler,
         omega_B=omega, rates=frame, attitude=integ["attitude"], t0=integ["t0"], north=north,
         east=east,

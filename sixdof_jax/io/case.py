@@ -149,8 +149,12 @@ def _resolve_vehicle(t: Table, case_file: str | None) -> Table:
 # loading
 
 
-def load_case(path: str | Path) -> Case:
+def load_case(path: str | Path, *, initial_state=None) -> Case:
     """Load and validate a case file (a path, or the name of a shipped case).
+
+    ``initial_state``: the function that makes the state of the ``[initial]`` table (default
+    :func:`sixdof_jax.env.kinematics.initial_state`; the command line passes the same
+    function run through a kept program).
 
     Returns:
         A :class:`Case`.
@@ -161,15 +165,16 @@ def load_case(path: str | Path) -> Case:
     """
     p = case_path(path)
     data = _read_toml(p, p.name)
-    return parse_case(data, name=p.stem, source=p.name, path=str(p))
+    return parse_case(data, name=p.stem, source=p.name, path=str(p),
+                      initial_state=initial_state)
 
 
 def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
-               path: str | None = None) -> Case:
+               path: str | None = None, initial_state=None) -> Case:
     """Build a :class:`Case` from already-parsed TOML data (a dict of tables).
 
     ``name`` is the default case name (a file's stem) and ``source`` the label that error
-    messages start with.
+    messages start with; ``initial_state`` as for :func:`load_case`.
     """
     if not isinstance(data, dict):
         raise CaseError(f"{source}: a case is a table of tables, got {type(data).__name__}")
@@ -195,7 +200,7 @@ def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
     integ = builders.integration(tables["integration"])
     model = Model(vehicle=vehicle, planet=planet, atmosphere=atmosphere, wind=wind, aero=aero,
                   rates=rates)
-    x0 = builders.initial(tables["initial"], planet, integ)
+    x0 = builders.initial(tables["initial"], planet, integ, make_state=initial_state)
     cp = spec = None
     given = [f"[{t}]" for t in ("coupling", "startup") if t in data]
     if given:

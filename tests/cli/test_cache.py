@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from sixdof_jax._cache import ENV_VAR, cache_dir
+from sixdof_jax._config import CACHE as ENV_VAR
+from sixdof_jax._config import cache_dir
 from sixdof_jax.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -52,7 +53,7 @@ def test_second_run_loads_the_cache_and_writes_the_same_outputs(tmp_path):
     first = _run("nesc_01", tmp_path / "a", cache)
     entries = sorted(p.name for p in cache.iterdir())
     assert any("propagate" in n for n in entries) and any("table" in n for n in entries)
-    # and the traced programs, which the second run reads instead of tracing (_exported)
+    # and the traced programs, which the second run reads instead of tracing (cli/_exported.py)
     assert {p.name.split("-")[0] for p in (cache / "exported").iterdir()} == {
         "initial_state", "propagate", "table"}
     second = _run("nesc_01", tmp_path / "b", cache)
