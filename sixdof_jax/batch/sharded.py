@@ -25,7 +25,7 @@ import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
 from sixdof_jax._checks import all_concrete
-from sixdof_jax.aero.callback import oracle_errors
+from sixdof_jax.aero.callback import clear_oracle_errors
 from sixdof_jax.core.events import any_ground_impact
 from sixdof_jax.core.impact import refine_impact
 from sixdof_jax.core.integrate import Settings, Trajectory, check_settings, finish, run
@@ -149,7 +149,7 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     # the ground crossings: refined by a second program, on values only for a chunk in which
     # a member hit the ground (statuses read back); traced, both run as one
     concrete = all_concrete((model, x0, dynamic))
-    before = len(oracle_errors(model.aero))
+    clear_oracle_errors(model.aero)  # this batch's failures go on its trajectory
 
     def part(m, x):
         out = fn(m, x, dynamic)
@@ -167,7 +167,7 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
                  for i in range(0, B + n_pad, chunk)]
         out = jax.tree.map(lambda *v: jnp.concatenate(v), *parts)
     out = jax.tree.map(lambda v: v[:B], out) if n_pad else out
-    return finish(out, model, before, throw=throw)
+    return finish(out, model, throw=throw)
 
 
 def _take(tree, axes, i, n):

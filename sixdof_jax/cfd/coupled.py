@@ -43,7 +43,8 @@ from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OUT_OF_RANGE, Aero, AeroC
 from sixdof_jax.cfd import jets as _jets
 from sixdof_jax.env.frames import CFDPose, cfd_pose, grid_transform_nd, make_reference
 from sixdof_jax.cfd.interpolate import ORDERS, end_accelerations, substep_states
-from sixdof_jax.core.integrate import FREEZES, RunState, Trajectory, all_finite, settle
+from sixdof_jax.aero.callback import clear_oracle_errors
+from sixdof_jax.core.integrate import FREEZES, RunState, Trajectory, all_finite, finish, settle
 from sixdof_jax.core.rk4 import rk4_step
 from sixdof_jax.core.state import State
 from sixdof_jax.core.airdata import air_data
@@ -358,7 +359,7 @@ def advance(model, carry: CoupledCarry, *, dt, n_steps: int, coupling: Coupling,
 
 
 def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: Coupling,
-                      history=None) -> CoupledTrajectory:
+                      history=None, throw: bool = False) -> CoupledTrajectory:
     """Propagate with a (stateful) flow-solver oracle, substeps, jets and a startup history.
 
     Arguments:
@@ -372,6 +373,9 @@ def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: C
             startup history (:func:`sixdof_jax.cfd.startup.history`), a State with a leading
             (n_hist,) axis at ``t0 − n_hist Δt … t0 − Δt``.
 
+        throw: raise :class:`~sixdof_jax.core.errors.PropagationError` for a run that ends
+            early (a failed oracle or a non-finite state), as ``propagate`` does.
+
     Returns:
         A :class:`CoupledTrajectory` with ``n_hist + n_steps`` samples. (The same run in
         chunks with a durable log: :func:`sixdof_jax.cfd.runlog.run_coupled`.)
@@ -382,9 +386,10 @@ def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: C
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
     cp, carry = start(model, x0, dt=dt, t0=t0, coupling=coupling, history=history)
+    clear_oracle_errors(model.aero)  # this run's failures go on its trajectory
     tr, _ = advance(model, carry, dt=dt, n_steps=_n_hist(history) + n_steps, coupling=cp,
                     x0=x0, history=history)
-    return tr
+    return finish(tr, model, throw=throw)
 
 
 def as_trajectory(tr: CoupledTrajectory) -> Trajectory:

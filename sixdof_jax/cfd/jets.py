@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from oracles import jets as _nozzle
-from oracles.surrogates._interp import count_at_or_below
+from oracles.interp import count_at_or_below
 from sixdof_jax._pytree import pytree_dataclass, static
 
 __all__ = ["Jets", "Schedule", "plenum_ramp", "ratios", "jet_loads", "commands"]

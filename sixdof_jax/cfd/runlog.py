@@ -141,7 +141,7 @@ def _state(row) -> State:
     return State(**{k: jnp.asarray(row[k], dtype=float) for k in _LEAVES})
 
 
-def _trajectory(rows, status, t_event) -> Trajectory:
+def _trajectory(rows, status, t_event, x_event=None) -> Trajectory:
     x = State(**{k: jnp.asarray([r[k] for r in rows], dtype=float) for k in _LEAVES})
     C = jnp.asarray([[math.nan if c is None else c for c in r["C"]] for r in rows], dtype=float)
     st = jnp.asarray([r["aero_status"] for r in rows], dtype=jnp.int32)
@@ -150,7 +150,8 @@ def _trajectory(rows, status, t_event) -> Trajectory:
     return Trajectory(t=t, x=x, C=C, aero_status=st, valid=jnp.ones(len(rows), bool),
                       status=jnp.int32(status), t_event=jnp.asarray(t_event, float),
                       t_end=t[-1], x_end=jax.tree.map(lambda a: a[-1], x),
-                      n_steps=jnp.int32(rows[-1]["step"]), n_out_of_range=jnp.int32(n_oor))
+                      n_steps=jnp.int32(rows[-1]["step"]), n_out_of_range=jnp.int32(n_oor),
+                      x_event=jax.tree.map(lambda a: a[-1], x) if x_event is None else x_event)
 
 
 def carry_to_json(carry) -> dict:
@@ -315,7 +316,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
                        coupling=coupling, history=history, resumed_from=resumed_from,
                        logged=logged, can_checkpoint=can_checkpoint, on_chunk=on_chunk,
                        server=server)
-    status, t_event = COMPLETED, t
+    status, t_event, x_event = COMPLETED, t, None
     while k < n_steps:
         n = min(chunk_steps, n_steps - k)
         oracle.step_offset = k
@@ -344,7 +345,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
                               diags.get(step, {})))
         _append(steps_path, lines)
         k, x, t = k + n_acc, tr.x_end, float(tr.t_end)
-        status, t_event = int(tr.status), float(tr.t_event)
+        status, t_event, x_event = int(tr.status), float(tr.t_event), tr.x_event
         if on_chunk is not None:
             on_chunk(k)
         if status not in (COMPLETED,) or n_acc < n:
@@ -364,8 +365,8 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
     if status == COMPLETED and t_final is not None and rows and rows[-1]["t"] >= t_final:
         status = FINAL_TIME
     if status not in (GROUND_IMPACT,):
-        t_event = rows[-1]["t"]
-    return CoupledResult(trajectory=_trajectory(rows, status, t_event), event=EVENTS[status],
+        t_event, x_event = rows[-1]["t"], None  # the last logged state
+    return CoupledResult(trajectory=_trajectory(rows, status, t_event, x_event), event=EVENTS[status],
                          errors=errors, resumed_from=resumed_from, replay_max_diff=replay_diff,
                          n_replayed=n_replayed, server_report=report)
 

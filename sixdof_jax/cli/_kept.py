@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sixdof_jax.aero.callback import oracle_errors
+from sixdof_jax.aero.callback import clear_oracle_errors
 from sixdof_jax.cli import _exported
 from sixdof_jax.core import integrate
 from sixdof_jax.core.events import any_ground_impact
@@ -64,7 +64,7 @@ def propagate_case(case, *, progress: bool = False):
 
         return run_case(case, progress=progress)
     model, x0 = case.model, case.x0
-    before = len(oracle_errors(model.aero))
+    clear_oracle_errors(model.aero)
     settings = settings._replace(refine=False)
     like = _trajectory_like(x0)
     out = _exported.call("propagate", integrate.run, args, {"settings": settings},
@@ -80,7 +80,7 @@ def propagate_case(case, *, progress: bool = False):
                  jnp.asarray(case.stop_alt_m, float)), {},
                 out_like=(0.0, x0), compiler_options=_scalar_options())
             traj = dataclasses.replace(traj, t_event=t_event, x_event=x_event)
-    return integrate.finish(traj, model, before)
+    return integrate.finish(traj, model)
 
 
 def trajectory_table(traj, model) -> dict[str, np.ndarray]:

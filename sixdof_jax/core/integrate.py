@@ -27,7 +27,7 @@ from sixdof_jax._checks import all_concrete, is_concrete
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass, static
 from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
-from sixdof_jax.aero.callback import oracle_errors
+from sixdof_jax.aero.callback import clear_oracle_errors, oracle_errors
 from sixdof_jax.core.eom import aero_coefficients
 from sixdof_jax.core.errors import PropagationError
 from sixdof_jax.core.events import (COMPLETED, FINAL_TIME, GROUND_IMPACT, NONFINITE,
@@ -278,15 +278,13 @@ def _check_x0(x0: State) -> None:
             raise ValueError(f"initial state has non-finite {', '.join(bad)}")
 
 
-def finish(traj: Trajectory, model, errors_before: int = 0, *, throw: bool = False):
-    """A run's trajectory with the oracle errors it produced, raising if asked.
-
-    ``errors_before``: how many errors the model's oracles had recorded before the run. With
-    ``throw``, a run that ended early raises :class:`PropagationError` (on values: carrying
+def finish(traj: Trajectory, model, *, throw: bool = False):
+    """A run's trajectory with the oracle errors recorded in the model's error logs (cleared
+    when the run started: :func:`propagate`), raising if asked. With ``throw``, a run that ended early raises :class:`PropagationError` (on values: carrying
     the trajectory and its errors; traced: at run time, through a host callback).
     """
     if all_concrete(traj):
-        errs = tuple(oracle_errors(model.aero)[errors_before:])
+        errs = tuple(oracle_errors(model.aero))
         if errs:
             traj = dataclasses.replace(traj, oracle_errors=errs)
         if throw and not bool(np.all([Event(int(c)).ok for c in np.ravel(traj.status)])):
@@ -358,7 +356,7 @@ def propagate(
     args, settings = prepare(model, x0, dt=dt, n_steps=n_steps, save_every=save_every, t0=t0,
                              scheme=scheme, t_final=t_final, stop_alt_m=stop_alt_m,
                              freeze=freeze, progress=progress)
-    before = len(oracle_errors(model.aero))
+    clear_oracle_errors(model.aero)  # this run's failures go on its trajectory
     bar = settings.progress
     if bar is not None:
         bar.start(n_steps // save_every)
@@ -369,7 +367,7 @@ def propagate(
     finally:
         if bar is not None:
             bar.close()
-    return finish(traj, model, before, throw=throw)
+    return finish(traj, model, throw=throw)
 
 
 def prepare(model, x0: State, *, dt, n_steps: int, save_every: int = 1, t0=0.0,

@@ -514,7 +514,7 @@ def test_count_at_or_below_is_searchsorted_right(n):
     """The loop-free interval search used by the tables (US76 layers, wind profiles, jet
     schedules, PCHIP) against numpy's searchsorted, on and between the breaks, below and
     above, for an unrolled (n <= 32) and a reduced table, in numpy and under jit/vmap."""
-    from oracles.surrogates._interp import count_at_or_below
+    from oracles.interp import count_at_or_below
 
     rng = np.random.default_rng(n)
     breaks = np.sort(rng.uniform(-5.0, 5.0, n))

@@ -85,7 +85,7 @@ def test_chunked_run_equals_one_call(order, flight):
                     / float(np.max(np.abs(np.asarray(a)))))
     print(f"{order}: chunks of {CHUNK} vs one call, max leaf-relative difference {worst:.1e}")
     assert worst <= 1e-13
-    assert float(parts[-1].t_end) == float(one.t_end) and int(parts[-1].n_taken) == total
+    assert float(parts[-1].t_end) == float(one.t_end) and int(parts[-1].n_steps) == total
 
 
 def test_carry_from_another_run_is_refused(flight):

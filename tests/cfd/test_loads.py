@@ -15,7 +15,7 @@ import sixdof_jax  # noqa: F401  (enables x64)
 import jax
 import jax.numpy as jnp
 
-from sixdof_jax.cfd import frames as fr
+from sixdof_jax.env import frames as fr
 
 FLIP_Y = np.diag([-1.0, 1.0, -1.0])  # 180° about y: R_OP = R_BF
 FAST_COMPILE = {"xla_backend_optimization_level": 0}

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from tests.helpers import paper_eq5
 
-from sixdof_jax.cfd import frames as fr
+from sixdof_jax.env import frames as fr
 from sixdof_jax.env.planet import R_EI, R_VE, Planet
 from sixdof_jax.core.rotations import dcm_to_euler321, euler321_to_dcm, quat_exp, quat_mul, quat_to_dcm
 from sixdof_jax.core.state import State, R_IB
