@@ -91,6 +91,7 @@ def test_split_over_two_host_devices_matches_one_device():
         import sys
         sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})
         import jax, jax.numpy as jnp, numpy as np
+        jax.config.update("jax_enable_x64", True)  # as tests/conftest.py does
         from tests.helpers import flat_model
         from sixdof_jax import aero
         from sixdof_jax.batch.sharded import propagate_batch
