@@ -36,6 +36,11 @@ class Event(enum.IntEnum):
 
     __hash__ = int.__hash__
 
+    def __str__(self) -> str:  # print(traj.event) shows the label, not the code
+        return self.label
+
+    __format__ = object.__format__
+
     @property
     def label(self) -> str:
         """The event's name as written in outputs (``summary.json``, the CSV's logs)."""

@@ -1,0 +1,156 @@
+"""One result type and one error model: the Event enum, throw=True and PropagationError,
+oracle errors on the trajectory, the progress reporter passed as an object, and
+Model.replace refusing a path without a value."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sixdof_jax as sj
+from oracles.interface import OracleReply
+from sixdof_jax import aero
+from sixdof_jax.aero.callback import Callback
+from sixdof_jax.core.events import EVENTS, Event
+from sixdof_jax.core.state import State
+from tests.helpers import flat_model
+
+KW = dict(dt=0.01, n_steps=20, save_every=5, stop_alt_m=None)
+
+
+def _x0(h=1000.0, u=200.0):
+    return State(r_I=jnp.array([0.0, 0.0, -h]), v_B=jnp.array([u, 3.0, 5.0]),
+                 att=jnp.array([1.0, 0.0, 0.0, 0.0]), omega_B=jnp.array([0.1, 0.2, -0.1]))
+
+
+def test_events_are_an_int_enum_with_their_meaning():
+    assert [int(e) for e in Event] == list(range(5))
+    assert tuple(e.label for e in Event) == EVENTS
+    assert {e for e in Event if e.ok} == {Event.COMPLETED, Event.GROUND_IMPACT,
+                                          Event.FINAL_TIME}
+    assert Event.of(np.int32(4)) is Event.ORACLE_FAILED and Event.of("final_time") == 2
+    assert Event.NONFINITE == "nonfinite_state" and Event.NONFINITE != "completed"
+    assert str(Event.GROUND_IMPACT) == "ground_impact" and "oracle" in Event(4).message
+    with pytest.raises(ValueError, match="unknown event code 7"):
+        Event.of(7)
+    with pytest.raises(ValueError, match="unknown event 'crash'"):
+        Event.of("crash")
+
+
+class _FailAt:
+    """A numpy oracle that raises from its third call on (stateless: any call may fail)."""
+
+    stateless = True
+
+    def __init__(self):
+        self.calls = 0
+
+    def evaluate(self, req):
+        self.calls += 1
+        if self.calls >= 3:
+            raise RuntimeError("solver diverged")
+        return OracleReply(C=np.array([0.3, 0, 0, 0, 0, 0]))
+
+
+def test_throw_raises_with_the_trajectory_and_the_oracles_error():
+    model = flat_model(Callback(_FailAt()))
+    data = sj.propagate(model, _x0(), **KW)  # failure as data, by default
+    assert data.event == Event.ORACLE_FAILED and not data.ok
+    assert data.oracle_errors and "solver diverged" in str(data.oracle_errors[0])
+    assert "solver diverged" in data.message
+    model = flat_model(Callback(_FailAt()))
+    with pytest.raises(sj.PropagationError, match="oracle_failed.*solver diverged") as info:
+        sj.propagate(model, _x0(), throw=True, **KW)
+    err = info.value
+    assert err.event is Event.ORACLE_FAILED
+    assert int(err.trajectory.n_steps) == 2  # the two steps before the failure are kept
+    assert err.oracle_errors[0].type == "RuntimeError"
+    # a run that ends normally does not raise
+    ok = sj.propagate(flat_model(aero.NoAero()), _x0(), throw=True, **KW)
+    assert ok.event == "completed" and ok.oracle_errors == ()
+
+
+def test_each_run_reports_its_own_errors():
+    # the model's error log is cleared when a run starts: a good run after a failed one
+    # reports none, and the failed run's trajectory keeps its own
+    cb = Callback(_FailAt())
+    model = flat_model(cb)
+    bad = sj.propagate(model, _x0(), **KW)
+    cb.oracle.calls = -10**6  # the oracle recovers
+    good = sj.propagate(model, _x0(), **KW)
+    assert bad.oracle_errors and good.oracle_errors == () and good.event == "completed"
+    assert sj.oracle_errors(model) == []
+
+
+def test_throw_under_jit_and_vmap_raises_at_run_time():
+    model = flat_model(aero.NoAero())
+    bad = State(r_I=jnp.array([0.0, 0.0, -1000.0]), v_B=jnp.array([200.0, 0.0, 0.0]),
+                att=jnp.array([1.0, 0.0, 0.0, 0.0]), omega_B=jnp.zeros(3))
+
+    def run(x, throw):
+        return sj.propagate(model, x, throw=throw, **KW).status
+
+    # a NaN rate appears after the start (x0 itself is checked on values only)
+    f = jax.jit(lambda s, throw: run(jax.tree.map(lambda a: a * s, bad), throw),
+                static_argnums=1)
+    assert int(f(1.0, True)) == Event.COMPLETED
+    assert int(f(jnp.nan, False)) == Event.NONFINITE
+    with pytest.raises(Exception, match="nonfinite_state"):
+        jax.block_until_ready(f(jnp.nan, True))
+    g = jax.vmap(lambda s: run(jax.tree.map(lambda a: a * s, bad), True))
+    with pytest.raises(Exception, match="nonfinite_state"):
+        jax.block_until_ready(g(jnp.array([1.0, jnp.nan])))
+
+
+def test_propagate_batch_throws_for_an_early_member():
+    model = flat_model(aero.NoAero())
+    xs = jax.tree.map(lambda a: jnp.stack([a, a]), _x0())
+    xs = State(r_I=xs.r_I, v_B=xs.v_B.at[1, 0].set(jnp.nan), att=xs.att, omega_B=xs.omega_B)
+    out = sj.propagate_batch(model, xs, **KW)
+    assert [Event(int(c)) for c in out.status] == [Event.COMPLETED, Event.NONFINITE]
+    with pytest.raises(sj.PropagationError, match="nonfinite_state"):
+        sj.propagate_batch(model, xs, throw=True, **KW)
+
+
+class _Counter:
+    def __init__(self):
+        self.started, self.updates, self.closed = [], 0, 0
+
+    def start(self, total):
+        self.started.append(total)
+
+    def update(self, n=1):
+        self.updates += n
+
+    def close(self):
+        self.closed += 1
+
+
+def test_a_progress_object_is_driven_and_reused_without_recompiling():
+    from sixdof_jax.core import integrate
+
+    model = flat_model(aero.NoAero())
+    bar = _Counter()
+    a = sj.propagate(model, _x0(), progress=bar, **KW)
+    n_programs = integrate.run._cache_size()
+    b = sj.propagate(model, _x0(), progress=bar, **KW)
+    assert integrate.run._cache_size() == n_programs  # the same object: the same program
+    assert bar.started == [4, 4] and bar.updates == 8 and bar.closed == 2
+    np.testing.assert_array_equal(np.asarray(a.x_end.r_I), np.asarray(b.x_end.r_I))
+    quiet = sj.propagate(model, _x0(), **KW)
+    np.testing.assert_array_equal(np.asarray(a.x_end.r_I), np.asarray(quiet.x_end.r_I))
+    with pytest.raises(TypeError, match="P lacks start, update, close"):
+        sj.propagate(model, _x0(), progress=object.__new__(type("P", (), {"update": 1})), **KW)
+    with pytest.raises(ValueError, match="progress is for one trajectory"):
+        sj.propagate_batch(model, jax.tree.map(lambda v: jnp.stack([v, v]), _x0()),
+                           progress=True, **KW)
+
+
+def test_model_replace_without_a_value_raises():
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    with pytest.raises(TypeError, match="give a value"):
+        model.replace("aero.C_D")
+    assert float(model.replace("aero.C_D", 0.5).aero.C_D) == 0.5
+    assert float(model.replace({"aero.C_D": 0.7}).aero.C_D) == 0.7
