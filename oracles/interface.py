@@ -55,7 +55,7 @@ def direction(fc, v_air_B=None, xp=None):
     ``v_air_B = (u, v, w)`` that ``fc`` was formed from (the JAX propagator passes it in
     ``AeroContext.v_air_B``), from its components: the same numbers to round-off for one
     division instead of the five transcendental functions of α, β and their sines and
-    cosines, which were most of the roofline batch's CPU time (docs/speed.md, fifth round).
+    cosines (docs/speed.md, "What the step is made of").
     Zero at zero airspeed, with zero derivatives there. ``xp``: ``numpy`` (default) or
     ``jax.numpy``.
     """
