@@ -25,10 +25,10 @@ optional speed setting, XLA:CPU's small-loop threshold, to be chosen before JAX 
 
 __version__ = "0.1.0"
 
-from sixdof_jax import config  # noqa: E402  (sj.config.small_loops(), before JAX starts)
+from sixdof_jax import config  # sj.config.small_loops(), before JAX starts
 
-from sixdof_jax._pytree import replace  # noqa: E402
-from sixdof_jax.aero import (  # noqa: E402
+from sixdof_jax._pytree import replace
+from sixdof_jax.aero import (
     Aeroballistic,
     BodyCoefficients,
     Callback,
@@ -38,10 +38,10 @@ from sixdof_jax.aero import (  # noqa: E402
     Sum,
     Surrogate,
 )
-from sixdof_jax.batch import propagate_batch  # noqa: E402
-from sixdof_jax.env.frames import CFDPose, FrameReference, cfd_pose, make_reference  # noqa: E402
-from sixdof_jax.core.errors import PropagationError  # noqa: E402
-from sixdof_jax.core.events import (  # noqa: E402
+from sixdof_jax.batch import propagate_batch
+from sixdof_jax.env.frames import CFDPose, FrameReference, cfd_pose, make_reference
+from sixdof_jax.core.errors import PropagationError
+from sixdof_jax.core.events import (
     COMPLETED,
     EVENTS,
     FINAL_TIME,
@@ -50,22 +50,24 @@ from sixdof_jax.core.events import (  # noqa: E402
     ORACLE_FAILED,
     Event,
 )
-from sixdof_jax.core.integrate import Trajectory, propagate  # noqa: E402
-from sixdof_jax.core.progress import TqdmProgress  # noqa: E402
-from sixdof_jax.core.rk4 import rk4_step  # noqa: E402
-from sixdof_jax.core.model import Model  # noqa: E402
+from sixdof_jax.core.integrate import Trajectory, propagate
+from sixdof_jax.core.progress import TqdmProgress
+from sixdof_jax.core.rk4 import rk4_step
+from sixdof_jax.core.model import Model
 from sixdof_jax.core.state import State
-from sixdof_jax.env.kinematics import euler_rel, geodetic, initial_state  # noqa: E402
-from sixdof_jax.core.vehicle import BurningVehicle, Vehicle  # noqa: E402
-from sixdof_jax.env.atmosphere import Atmosphere  # noqa: E402
-from sixdof_jax.env.planet import Planet  # noqa: E402
-from sixdof_jax.env.wind import LinearShearWind, NoWind, ProfileWind, SteadyWind  # noqa: E402
-from sixdof_jax.io import Case, CaseError, list_cases, load_case, parse_case, run_case  # noqa: E402
+from sixdof_jax.env.kinematics import euler_rel, geodetic, initial_state
+from sixdof_jax.core.vehicle import BurningVehicle, Vehicle
+from sixdof_jax.env.atmosphere import Atmosphere
+from sixdof_jax.env.planet import Planet
+from sixdof_jax.env.wind import LinearShearWind, NoWind, ProfileWind, SteadyWind
+from sixdof_jax.io import (Case, CaseError, list_cases, load_case, parse_case,
+                           run_case)
 
 __all__ = [
     # propagate
     "propagate", "propagate_batch", "rk4_step", "Trajectory", "PropagationError",
-    "TqdmProgress", "Event", "EVENTS", "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE", "ORACLE_FAILED",
+    "TqdmProgress", "Event", "EVENTS", "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE",
+    "ORACLE_FAILED",
     # model and state
     "Model", "State", "Vehicle", "BurningVehicle", "Planet", "Atmosphere",
     "NoWind", "SteadyWind", "LinearShearWind", "ProfileWind",
@@ -80,17 +82,17 @@ __all__ = [
 ]
 
 # the oracle over a socket (docs/wire.md)
-from sixdof_jax.aero.callback import OracleError, oracle_errors  # noqa: E402
-from sixdof_jax.aero.remote import RemoteOracle  # noqa: E402
-from sixdof_jax.cfd.runlog import run_coupled  # noqa: E402
+from sixdof_jax.aero.callback import OracleError, oracle_errors
+from sixdof_jax.aero.remote import RemoteOracle
+from sixdof_jax.cfd.runlog import run_coupled
 
 __all__ += ["oracle_errors", "OracleError", "RemoteOracle", "run_coupled"]
 
 # CFD in the loop: coupled driver (substeps, jets, startup history), jets, jet interaction
-from sixdof_jax.aero.jet_interaction import JetInteraction  # noqa: E402
-from sixdof_jax.cfd.coupled import Coupling, propagate_coupled  # noqa: E402
-from sixdof_jax.cfd.jets import Jets, Schedule  # noqa: E402
-from sixdof_jax.cfd.startup import history as startup_history  # noqa: E402
+from sixdof_jax.aero.jet_interaction import JetInteraction
+from sixdof_jax.cfd.coupled import Coupling, propagate_coupled
+from sixdof_jax.cfd.jets import Jets, Schedule
+from sixdof_jax.cfd.startup import history as startup_history
 
 __all__ += ["propagate_coupled", "Coupling", "Jets", "Schedule", "JetInteraction",
             "startup_history"]

@@ -140,7 +140,8 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     dynamic = dict(dt=kw.pop("dt"), t0=kw.pop("t0", 0.0), t_final=t_final, stop_alt_m=stop_alt_m)
     devices = tuple(jax.devices() if devices is None else devices)
     nd = len(devices)
-    chunk = B + (-B % nd) if chunk_size is None else min(chunk_size, B) + (-min(chunk_size, B) % nd)
+    chunk = B if chunk_size is None else min(chunk_size, B)
+    chunk += -chunk % nd
     n_pad = -B % chunk  # every device gets the same share of every chunk
     model, x0 = _pad(model, m_axes, n_pad), _pad(x0, x_axes, n_pad)
     fn, refine = _compiled(jax.tree.structure(model), tuple(m_axes), jax.tree.structure(x0),

@@ -366,7 +366,8 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         status = FINAL_TIME
     if status not in (GROUND_IMPACT,):
         t_event, x_event = rows[-1]["t"], None  # the last logged state
-    return CoupledResult(trajectory=_trajectory(rows, status, t_event, x_event), event=EVENTS[status],
+    traj = _trajectory(rows, status, t_event, x_event)
+    return CoupledResult(trajectory=traj, event=EVENTS[status],
                          errors=errors, resumed_from=resumed_from, replay_max_diff=replay_diff,
                          n_replayed=n_replayed, server_report=report)
 

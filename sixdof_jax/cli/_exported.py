@@ -1,10 +1,9 @@
 """Serialized programs for the command line: a warm run skips tracing, not only XLA.
 
 JAX's persistent compilation cache (``sixdof_jax/cli/_cache.py``) is keyed by the lowered
-program, so a run must trace and lower its programs before it can look them up: for NESC
-case 6 about 1.5 s of Python for the propagator and most of a second for the outputs table,
-more than the cache then saves (docs/speed.md, "The command line's warm runs"). :func:`call` keeps each program
-the command line runs as a ``jax.export`` serialization in ``<cache>/exported``, under a key
+program, so a run must trace and lower its programs before it can look them up, which can
+cost more than the cache then saves (docs/speed.md, "The command line's warm runs").
+:func:`call` keeps each program the command line runs as a ``jax.export`` serialization in ``<cache>/exported``, under a key
 of everything that determines the program, and a later run with the same key deserializes it
 (milliseconds) and calls it; its compile then hits the persistent cache.
 
