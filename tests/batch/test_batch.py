@@ -85,6 +85,7 @@ def test_batch_rejects_bad_axes():
         propagate_batch(model, bad, **KW)
 
 
+@pytest.mark.slow  # a child interpreter with two devices compiles everything again
 def test_split_over_two_host_devices_matches_one_device():
     # Several devices exist only if XLA is told so before it starts: a fresh interpreter.
     code = textwrap.dedent(f"""
@@ -129,7 +130,8 @@ def test_split_over_two_host_devices_matches_one_device():
     assert out.stdout.strip().endswith("ok")
 
 
-@pytest.mark.parametrize("disperse_planet", [False, True])
+# the dispersed planet is its own batch program: the slow lane (tests/conftest.py)
+@pytest.mark.parametrize("disperse_planet", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_batch_ground_impacts_equal_single_runs(disperse_planet):
     # propagate_batch refines each member's ground crossing one member at a time
     # (integrate.refine_impact under lax.map); the impact time and state must be those of

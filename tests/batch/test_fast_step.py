@@ -90,7 +90,10 @@ def _with_numpy_interp(model):
                  wind=model.wind, aero=_Interp(model.aero), rates=model.rates)
 
 
-@pytest.mark.parametrize("which,freeze", [("round", "coefficients"), ("flat", "loads")])
+# the WGS-84 / US76 / wind model compiles the longest: the slow lane (tests/conftest.py)
+@pytest.mark.parametrize("which,freeze", [pytest.param("round", "coefficients",
+                                                       marks=pytest.mark.slow),
+                                          ("flat", "loads")])
 def test_batched_step_equals_the_plain_single_step_on_random_states(which, freeze):
     """One step of ``propagate_batch`` (the flat (batch, 13) state, the constant-mass
     diagonal-inertia vehicle, the Mach table as selects) equals the plain step above."""

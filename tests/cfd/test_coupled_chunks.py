@@ -48,7 +48,8 @@ def flight():
     return model, x0, hist, jets, sched
 
 
-@pytest.mark.parametrize("order", ["cubic", "quintic"])
+# each order is its own coupled program; the quintic one runs in the slow lane
+@pytest.mark.parametrize("order", ["cubic", pytest.param("quintic", marks=pytest.mark.slow)])
 def test_chunked_run_equals_one_call(order, flight):
     model, x0, hist, jets, sched = flight
     cp = cd.Coupling(k=K, order=order, jets=jets, controller=sched)
