@@ -2,7 +2,7 @@
 
 :func:`propagate_batch` is ``jax.vmap(propagate)`` with the batch axis 0 of the initial states
 and of whichever model leaves you disperse (the ground crossings refined member by member,
-``integrate.refine_impact``, by a second program run only when a member hit the ground).
+``core.impact.refine_impact``, by a second program run only when a member hit the ground).
 When JAX sees more than one device it also splits the batch across them with
 ``jax.shard_map`` (each device runs its share of the trajectories; the results agree with one
 device's to round-off). On a CPU, XLA runs one program on one thread, so to use several cores

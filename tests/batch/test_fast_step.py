@@ -1,5 +1,5 @@
-"""The batched RK4 step (propagate_batch's flat state vector, specialized vehicle and written-out
-3x3 products) against a plain single-trajectory step written here, and the air data against
+"""The batched RK4 step (propagate_batch's flat state vector, constant-mass vehicle and
+written-out stages) against a plain single-trajectory step written here, and the air data against
 matrix products written in numpy.
 
 Random states on a rotating WGS-84 planet with J2, US76 air and a steady wind (so that every
@@ -55,8 +55,13 @@ def _random_states(rng, n, flat):
 def _plain_step(model, x, t, dt, freeze):
     """A plain single-trajectory frozen RK4 step written here: ``tree_map`` arithmetic on the
     State pytree, the vehicle as given (time-dependent mass and a general 3x3 inertia solve),
-    ``jnp.interp`` for the Mach table: none of the batched path's flat vector, specialized
+    ``jnp.interp`` for the Mach table: none of the batched path's flat vector, constant-mass
     vehicle or select-chain interpolation."""
+    v = model.vehicle  # as a burning vehicle with no flow: the flow terms formed, as zeros
+    model = sj.replace(model, "vehicle", sj.BurningVehicle(
+        m_kg=v.m_kg, I_B_kg_m2=v.I_B_kg_m2, S_m2=v.S_m2, L_m=v.L_m, L_axes_m=v.L_axes_m,
+        mdot_kg_s=jnp.asarray(0.0), Idot_B_kg_m2_s=jnp.zeros((3, 3)), t_ref_s=jnp.asarray(0.0),
+        m_dry_kg=v.m_kg, I_dry_B_kg_m2=v.I_B_kg_m2))
     res, ad = aero_coefficients(model, x, t, 0, dt)
     C, held = res.C, None
     if freeze == "loads":
@@ -96,9 +101,9 @@ def _with_numpy_interp(model):
                                           ("flat", "loads")])
 def test_batched_step_equals_the_plain_single_step_on_random_states(which, freeze):
     """One step of ``propagate_batch`` (the flat (batch, 13) state, the constant-mass
-    diagonal-inertia vehicle, the Mach table as selects) equals the plain step above."""
+    vehicle, the Mach table as selects) equals the plain step above."""
     model = _round_model() if which == "round" else sj.load_case("roofline").model
-    assert model.vehicle.mass_structure() == "constant-diagonal"  # the specialized path runs
+    assert type(model.vehicle) is sj.Vehicle  # constant mass: the flow terms are not formed
     xs = _random_states(np.random.default_rng(1), 16, flat=which == "flat")
     t, dt = 3.0, 1e-3
     batched = propagate_batch(model, xs, dt=dt, t0=t, n_steps=1, save_every=1,
