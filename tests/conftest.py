@@ -26,6 +26,7 @@ semantics are the same; only machine-code quality drops). Benchmarks never run u
 """
 
 import os
+import sys
 
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (
@@ -38,5 +39,21 @@ os.environ.setdefault("SIXDOF_JAX_CACHE", "off")
 # the library changes no JAX setting on import (sixdof_jax.config): a program using it
 # switches double precision on itself, before creating arrays, and so does the suite
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    """The fake ``fun3d`` package (tests/fake_fun3d) importable, fresh for the test."""
+    from tests.fun3d_helpers import FAKE
+
+    monkeypatch.syspath_prepend(FAKE)
+    for m in [m for m in sys.modules if m == "fun3d" or m.startswith("fun3d.")]:
+        monkeypatch.delitem(sys.modules, m)
+    import fun3d
+
+    fun3d.reset()
+    yield fun3d
+    fun3d.reset()

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import gc
 import math
+import threading
+import time
 import weakref
 from typing import NamedTuple
 
@@ -269,3 +271,129 @@ def test_stateful_guard_and_frame_reference_found_inside_sum():
     assert {"R_OF", "r_O", "r_g_O"} <= set(oracle.poses[-1])
     np.testing.assert_allclose(oracle.poses[-1]["r_g_O"], 0.0, atol=1e-12)  # undisplaced at t0
     assert math.isfinite(float(res.C[0]))
+
+
+# ---------------------------------------------------------------------------------------------
+# 6. a Jacobian that fails under jax.grad is a failed step, not a CpuCallback error
+
+
+class FailsOffPlane:
+    """Stateless; raises at any request with sideslip. A fall in the pitch plane of a flat,
+    windless, non-rotating planet has beta = 0 exactly, so only the finite differences (which
+    step beta by 1e-6) reach the raise."""
+
+    stateless = True
+
+    def evaluate(self, req):
+        if req.fc.beta != 0.0:
+            raise RuntimeError(f"mesh deformation failed at beta = {req.fc.beta:g}")
+        return OracleReply(C=np.array([0.3, 0, 0, 0, 0, 0]))
+
+
+class JacobianRaisesAt:
+    """Stateful, with its own Jacobian, which raises from step ``k`` on."""
+
+    stateless = False
+
+    def __init__(self, k):
+        self.k = k
+
+    def evaluate(self, req):
+        return OracleReply(C=np.array([0.3, 0, 0, 0, 0, 0]))
+
+    def jacobian(self, req):
+        if req.step >= self.k:
+            raise RuntimeError(f"adjoint solver diverged at step {req.step}")
+        return np.zeros((6, 12))
+
+
+def _grad_of_range(model, n_steps=6):
+    def f(u):
+        x0 = initial_state(flat_model(NoAero()).planet, lat=0.0, lon=0.0, alt=1000.0,
+                           v_NED=jnp.stack([u, 0.0, 0.0]), euler=[0.0, 0.0, 0.0],
+                           omega_B=[0.0, 0.0, 0.0])
+        tr = propagate(model, x0, dt=1e-3, n_steps=n_steps, stop_alt_m=None)
+        return tr.x_end.r_I[0], tr
+
+    return jax.grad(f, has_aux=True)(jnp.asarray(300.0))
+
+
+@pytest.mark.parametrize("oracle, at_step, words", [
+    (FailsOffPlane(), 0, "mesh deformation failed"),
+    (JacobianRaisesAt(3), 3, "adjoint solver diverged"),
+])
+def test_failing_jacobian_under_grad_ends_the_run_as_oracle_failed(oracle, at_step, words):
+    model = flat_model(Callback(oracle))
+    g, tr = _grad_of_range(model)  # no JaxRuntimeError
+    assert tr.event == Event.ORACLE_FAILED
+    assert int(tr.n_steps) == at_step
+    assert np.isnan(g) or np.isfinite(g)
+    errs = oracle_errors(model)
+    assert errs and errs[0].step == at_step and errs[0].type == "RuntimeError"
+    assert words in errs[0].message and "Jacobian" in errs[0].message
+
+
+def test_jacobian_failure_in_forward_mode_reaches_propagation_error():
+    from sixdof_jax.core.errors import PropagationError
+    from sixdof_jax.core.integrate import finish
+
+    model = flat_model(Callback(JacobianRaisesAt(2)))
+    x0 = _x0()
+
+    def f(m):
+        tr = propagate(model.replace("vehicle.m_kg", m), x0, dt=1e-3, n_steps=4,
+                       stop_alt_m=None)
+        return tr.x_end.r_I[0], tr
+
+    _, tr = jax.jacfwd(f, has_aux=True)(model.vehicle.m_kg)
+    assert tr.event == Event.ORACLE_FAILED and int(tr.n_steps) == 2
+    # the trajectory of a traced run carries no errors; finish() reads the model's log
+    with pytest.raises(PropagationError, match="adjoint solver diverged") as e:
+        finish(tr, model, throw=True)
+    assert e.value.oracle_errors[0].step == 2
+    # without a derivative no Jacobian is asked for: the same run on values completes
+    assert propagate(model, x0, dt=1e-3, n_steps=4, stop_alt_m=None).event == Event.COMPLETED
+
+
+# ---------------------------------------------------------------------------------------------
+# 7. a per-call timeout for an in-process oracle that hangs
+
+
+class HangsAt:
+    """Stateless; from step ``k`` on it blocks until released (at most 30 s: bounded)."""
+
+    stateless = True
+
+    def __init__(self, k):
+        self.k, self.release = k, threading.Event()
+
+    def evaluate(self, req):
+        if req.step >= self.k:
+            self.release.wait(30.0)
+        return OracleReply(C=np.array([0.3, 0, 0, 0, 0, 0]))
+
+
+def test_hung_oracle_times_out_as_a_failed_step():
+    oracle = HangsAt(3)
+    model = flat_model(Callback(oracle, timeout_s=0.5))
+    try:
+        t0 = time.perf_counter()
+        tr = propagate(model, _x0(), dt=1e-3, n_steps=8, stop_alt_m=None)
+        wall = time.perf_counter() - t0
+    finally:
+        oracle.release.set()
+    assert tr.event == Event.ORACLE_FAILED and int(tr.n_steps) == 3
+    assert tr.oracle_errors[0].step == 3 and tr.oracle_errors[0].type == "OracleTimeout"
+    assert "did not answer within 0.5 s" in tr.oracle_errors[0].message
+    # step 3 times out; the final sample's call, while step 3's is still running, fails at once
+    assert wall < 25.0
+
+
+def test_timeout_is_checked_and_off_by_default():
+    assert Callback(TimeDependent()).timeout_s is None
+    for bad in (0.0, -1.0, math.inf, math.nan, "1"):
+        with pytest.raises(ValueError, match="timeout_s"):
+            Callback(TimeDependent(), timeout_s=bad)
+    # a fast oracle under a timeout answers as without one, grads included
+    cb = Callback(TimeDependent(), timeout_s=5.0)
+    assert float(jax.grad(lambda a: cb(_fc(a), _ctx(0.7)).C[1])(0.01)) == pytest.approx(3.0)

@@ -30,38 +30,13 @@ from sixdof_jax.aero.callback import Callback
 from sixdof_jax.io import load_case
 from sixdof_jax.core.integrate import propagate
 from sixdof_jax.core.state import State
-
-DEG = math.pi / 180.0
-R_AIR, GAMMA = 287.05287, 1.4  # the atmosphere's gas constants (US76 / ICAO)
+from tests.aero.helpers import DEG, GAMMA, R_AIR, _leaf_rel_err, _run, _with_aero  # noqa: F401
 
 #: native vs callback, relative to each state leaf's largest magnitude over the run. Both
 #: paths evaluate the same formulas in double precision (XLA vs numpy transcendental functions
 #: differ by an ulp or so); over 200 steps of a stable, lightly damped motion that stays within
 #: a few ulps. Measured: <= 2e-15. The bound leaves three orders of margin for other BLAS/libm.
 ROUNDOFF_REL = 1e-12
-
-
-# ---------------------------------------------------------------------------------------------
-# helpers
-
-
-def _with_aero(case, aero):
-    return dataclasses.replace(case.model, aero=aero)
-
-
-def _run(model, x0, case, n_steps=None, scheme=None, save_every=1):
-    return propagate(model, x0, dt=case.dt, n_steps=n_steps or case.n_steps,
-                     save_every=save_every, scheme=scheme or case.scheme,
-                     stop_alt_m=case.stop_alt_m)
-
-
-def _leaf_rel_err(xa: State, xb: State) -> float:
-    """max over the state leaves of max|a - b| / max|a| (the leaf's scale over the run)."""
-    errs = []
-    for a, b in zip(jax.tree.leaves(xa), jax.tree.leaves(xb)):
-        a, b = np.asarray(a), np.asarray(b)
-        errs.append(np.max(np.abs(a - b)) / max(np.max(np.abs(a)), 1e-300))
-    return max(errs)
 
 
 #: one Callback per surrogate for the whole module: a compiled program is keyed on the
@@ -72,21 +47,6 @@ CALLBACKS = {"anf": Callback(SurrogateOracle("anf")), "siad": Callback(Surrogate
 
 def _callback(case):
     return CALLBACKS[case.model.aero.name]
-
-
-@pytest.fixture(scope="module")
-def anf_case():
-    return load_case("anf_drop")
-
-
-@pytest.fixture(scope="module")
-def anf_native(anf_case):
-    return _run(anf_case.model, anf_case.x0, anf_case)
-
-
-@pytest.fixture(scope="module")
-def siad_case():
-    return load_case("siad_2643")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,17 +22,7 @@ from sixdof_jax.core.rotations import quat_to_dcm
 from sixdof_jax.env.kinematics import geodetic, initial_state
 from sixdof_jax.env.planet import G0, Planet, R_VE
 from sixdof_jax.io import load_case
-from tests.aero.test_oracles import (  # noqa: F401  (fixtures and helpers shared with it)
-    DEG,
-    GAMMA,
-    R_AIR,
-    _leaf_rel_err,
-    _run,
-    _with_aero,
-    anf_case,
-    anf_native,
-    siad_case,
-)
+from tests.aero.helpers import DEG, GAMMA, R_AIR, _leaf_rel_err, _run, _with_aero  # noqa: F401
 
 
 # ---------------------------------------------------------------------------------------------

@@ -391,6 +391,9 @@ def test_velocity_components_give_the_angles_coefficients(model):
     """With the air-relative body velocity (u, v, w) the models form v/V and w/V from it
     (oracles.interface.direction) instead of from alpha and beta: the same coefficients to
     round-off, in numpy and in JAX, and zero crossflow at zero airspeed."""
+    # one compiled function for the 20 conditions (a jit built in the loop traced each anew)
+    jitted = jax.jit(lambda f, v: model.coefficients(f, model.default_params(), xp=jnp,
+                                                     v_air_B=v))
     for fc in random_conditions(model, 20, seed=5, max_angle_deg=20.0 if model is siad else 9.0):
         # (u, v, w) from the angles: u = V cos(a) cos(b), v = V sin(b), w = V sin(a) cos(b)
         uvw = fc.V * np.array([math.cos(fc.alpha) * math.cos(fc.beta), math.sin(fc.beta),
@@ -399,8 +402,7 @@ def test_velocity_components_give_the_angles_coefficients(model):
         got, got_flag = model.coefficients(fc, model.default_params(), v_air_B=uvw)
         np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-15)
         assert bool(got_flag) == flag
-        got_j, _ = jax.jit(lambda f, v: model.coefficients(f, model.default_params(), xp=jnp,
-                                                           v_air_B=v))(_f64(fc), jnp.asarray(uvw))
+        got_j, _ = jitted(_f64(fc), jnp.asarray(uvw))
         np.testing.assert_allclose(np.asarray(got_j), want, rtol=1e-12, atol=1e-15)
     rest = _f64(FlightCondition(*([0.0] * len(FlightCondition._fields)))._replace(rho=1.2, a=340.0))
     C, _ = model.coefficients(rest, model.default_params(), xp=jnp, v_air_B=jnp.zeros(3))

@@ -16,7 +16,6 @@ from sixdof_jax.batch import dispersions as D
 from sixdof_jax.io import CaseError
 from tests.helpers import FLAT_DROP, case_toml
 
-_toml = case_toml  # the Monte Carlo tests still import it from here
 
 DISP = (D.Dispersion("a", "uniform", lo=-1.0, hi=3.0),
         D.Dispersion("b", "truncnormal", mean=0.5, sigma=2.0, lo=-1.0, hi=4.0),

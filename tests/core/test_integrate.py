@@ -278,10 +278,6 @@ def test_rolled_and_written_out_stages_take_the_same_step(scheme, freeze, with_e
         assert np.any(np.asarray(res_a.C) != 0.0)
 
 
-def _fd(f, x, h):
-    return (f(x + h) - f(x - h)) / (2 * h)
-
-
 def test_gradients_match_central_differences():
     model = flat_model(LinearPitchYaw(**AERO))
     x0 = _finner_state()
@@ -297,31 +293,33 @@ def test_gradients_match_central_differences():
         tr = propagate(m, x, dt=1e-3, n_steps=100, stop_alt_m=None)
         return tr.x_end.r_I[2] + 10.0 * tr.x_end.omega_B[1]
 
-    g = jax.grad(final_alt, argnums=(0, 1, 2, 3))(0.0, 0.0, 0.0, 0.0)
+    # one compiled gradient and one compiled, vmapped function for the eight perturbed runs
+    g = jax.jit(jax.grad(final_alt, argnums=(0, 1, 2, 3)))(0.0, 0.0, 0.0, 0.0)
     steps = (1e-3, 1e-4, 1e-5, 1e-8)
+    args = np.zeros((8, 4))
     for i, h in enumerate(steps):
-        def fi(v, i=i):
-            args = [0.0] * 4
-            args[i] = v
-            return float(final_alt(*args))
-        fd = _fd(fi, 0.0, h)
+        args[2 * i, i], args[2 * i + 1, i] = h, -h
+    vals = np.asarray(jax.jit(jax.vmap(lambda a: final_alt(*a)))(jnp.asarray(args)))
+    for i, h in enumerate(steps):
+        fd = (vals[2 * i] - vals[2 * i + 1]) / (2 * h)
         assert abs(float(g[i]) - fd) <= 1e-6 * abs(fd) + 1e-12, (i, float(g[i]), fd)
 
 
 def test_gradients_finite_at_zero_airspeed_and_at_the_pole():
+    planet = Planet.wgs84()
+    model = Model(vehicle=finner_vehicle(), planet=planet, atmosphere=Atmosphere.us76(),
+                  wind=NoWind(), aero=aero.DragCoefficient(C_D=jnp.asarray(0.5)))
+
+    def f(alt, vN, lat):
+        x0 = initial_state(planet, lat=lat, lon=0.0, alt=alt, v_NED=jnp.stack([vN, 0., 0.]),
+                           euler=[0.0, 0.0, 0.0], omega_B=[0.0, 0.0, 0.0])
+        tr = propagate(model, x0, dt=0.01, n_steps=20)
+        g = geodetic(planet, tr.x_end.r_I, tr.t_end)
+        return g.alt + g.lat
+
+    grad = jax.jit(jax.grad(f, argnums=(0, 1)))  # compiled once; the latitude is an argument
     for lat in (0.0, np.pi / 2):
-        planet = Planet.wgs84()
-        model = Model(vehicle=finner_vehicle(), planet=planet, atmosphere=Atmosphere.us76(),
-                      wind=NoWind(), aero=aero.DragCoefficient(C_D=jnp.asarray(0.5)))
-
-        def f(alt, vN):
-            x0 = initial_state(planet, lat=lat, lon=0.0, alt=alt, v_NED=jnp.stack([vN, 0., 0.]),
-                               euler=[0.0, 0.0, 0.0], omega_B=[0.0, 0.0, 0.0])
-            tr = propagate(model, x0, dt=0.01, n_steps=20)
-            g = geodetic(planet, tr.x_end.r_I, tr.t_end)
-            return g.alt + g.lat
-
-        g = jax.grad(f, argnums=(0, 1))(1000.0, 0.0)
+        g = grad(1000.0, 0.0, lat)
         assert all(np.isfinite(float(v)) for v in g), (lat, g)
         np.testing.assert_allclose(float(g[0]), 1.0, rtol=1e-3)  # d alt_final / d alt_0
 

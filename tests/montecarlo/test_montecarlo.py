@@ -24,7 +24,8 @@ from sixdof_jax.aero.base import ok as _ok
 from sixdof_jax.batch import dispersions as D
 from sixdof_jax.core.integrate import propagate
 from sixdof_jax.montecarlo import runner
-from tests.batch.test_dispersions import FLAT_DROP, _toml
+from tests.helpers import FLAT_DROP
+from tests.helpers import case_toml as _toml
 
 G0 = 9.80665
 ROOT = Path(__file__).resolve().parents[2]

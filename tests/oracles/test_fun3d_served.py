@@ -13,7 +13,7 @@ import pytest
 from oracles.fun3d import Fun3dConfigError, Fun3dMissingError, Fun3dSolverError, Fun3dStepError
 from oracles.fun3d.served import ServedFun3d
 from oracles.wire.backends import make_backend
-from tests.oracles.test_fun3d import Q_REF, _moving_requests, _project, fake  # noqa: F401
+from tests.fun3d_helpers import Q_REF, _moving_requests, _project
 
 REF = dict(r_cg_grid=[5.5, 0.0, 0.0], S_grid=math.pi / 4, L_grid=1.0, q_ref_Pa=Q_REF)
 

@@ -5,7 +5,7 @@ Servers are ``mpiexec -n N python -m oracles.wire.server --oracle fun3d`` child 
 tests/fake_fun3d on their PYTHONPATH. On a communicator of size N the fake's rank r owns the
 surface nodes r::N and returns only those, as FUN3D returns each rank's partition; it logs
 every call with its rank (``FAKE_FUN3D_LOG``). The client is the numpy wire client with
-requests built by hand (tests/oracles/test_fun3d.py ``_moving_requests``): no JAX here.
+requests built by hand (tests/fun3d_helpers.py ``_moving_requests``): no JAX here.
 
 References: the same requests answered by a one-process server (``mpiexec -n 1``: every node
 on one rank) for the coefficients; the requests themselves for the transforms each rank was
@@ -32,7 +32,7 @@ import pytest
 
 from oracles.coordinator import ServerProcess
 from oracles.wire.client import ServerGone, WireClient, WireError
-from tests.oracles.test_fun3d import FAKE, MOVING, Q_REF, _moving_requests, _nml
+from tests.fun3d_helpers import FAKE, MOVING, Q_REF, _moving_requests, _nml
 
 ROOT = str(Path(__file__).resolve().parents[2])
 K, STEPS = 2, 5  # substeps per request (_moving_requests), requests per run

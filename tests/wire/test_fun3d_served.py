@@ -44,7 +44,7 @@ from sixdof_jax.core.events import COMPLETED, ORACLE_FAILED
 from sixdof_jax.env.kinematics import initial_state
 from sixdof_jax.core.airdata import air_data
 from tests.helpers import flat_model
-from tests.oracles.test_fun3d import FAKE, MOVING, _nml
+from tests.fun3d_helpers import FAKE, MOVING, _nml
 
 pytestmark = pytest.mark.slow
 
