@@ -11,6 +11,17 @@ an :class:`~oracles.interface.OracleRequest` to a Python oracle object through
   :class:`~sixdof_jax.aero.errors.OracleErrorLog` (no global registry; who shares a log: that
   module's docstring): :func:`oracle_errors` returns the records of every ``Callback`` of a
   model's aero tree, :func:`clear_oracle_errors` forgets them.
+  Under ``jax.grad``/``jax.jvp`` the Jacobian fetch is part of the step: an oracle whose
+  ``jacobian()`` raises or replies badly, or that fails during the finite differences, makes
+  that step a failed step too (recorded with a message starting ``Jacobian``); without a
+  derivative no Jacobian is asked for.
+* **Timeout**: ``Callback(oracle, timeout_s=S)`` runs each call of the oracle (``evaluate``,
+  ``jacobian``, each finite-difference point) in a daemon thread and waits at most ``S``
+  seconds: a call that does not answer is a failed step with an
+  :class:`~sixdof_jax.aero.errors.OracleTimeout`. Python cannot stop a thread: the hung call
+  is left running in its daemon thread, and until it returns every later call of the same
+  compiled program fails at once rather than run beside it. ``None`` (default): called
+  directly, no limit (a socket oracle has its own: :class:`~sixdof_jax.aero.remote.RemoteOracle`).
 * **vmap**: ``vmap_method="sequential"`` (default): under ``jax.vmap`` the oracle is called once
   per batch member, in order, with unbatched values; the only safe choice for an oracle that is
   a single process (a CFD solver). ``"expand_dims"`` / ``"broadcast_all"`` call the oracle once
@@ -35,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from typing import Any
 
 import jax
@@ -47,7 +59,7 @@ from oracles.interface import (FLIGHT_CONDITION_FIELDS, STATUS_FAILED, FlightCon
 from oracles.jacobian import central_difference_jacobian
 
 from sixdof_jax.aero.base import Aero, AeroContext, AeroResult, walk
-from sixdof_jax.aero.errors import OracleError, OracleErrorLog
+from sixdof_jax.aero.errors import OracleError, OracleErrorLog, OracleTimeout
 
 __all__ = ["Callback", "VMAP_METHODS", "OracleError", "OracleErrorLog", "callbacks",
            "oracle_errors", "clear_oracle_errors"]
@@ -142,6 +154,9 @@ class Callback(Aero):
         error_log: the :class:`~sixdof_jax.aero.errors.OracleErrorLog` the failures of this
             Callback are kept in (a fresh one by default; copies of the Callback share it).
             Static, compared by identity. Read it with :func:`oracle_errors`.
+        timeout_s: the most seconds each oracle call may take, or ``None`` (no limit); a call
+            past it is a failed step (module docstring: the hung call's thread is left
+            running as a daemon).
         stateless: the oracle's ``stateless`` flag (a property): False only where the oracle
             declares ``stateless = False``, and then the standard RK4 scheme is refused.
             Finite differences are stricter: they need the oracle to declare
@@ -149,8 +164,9 @@ class Callback(Aero):
 
     Raises:
         TypeError: the oracle has no ``evaluate``.
-        ValueError: an unknown ``jacobian``/``vmap_method``, or a batched ``vmap_method`` for an
-            oracle that does not declare ``batched = True``.
+        ValueError: an unknown ``jacobian``/``vmap_method``, a batched ``vmap_method`` for an
+            oracle that does not declare ``batched = True``, or a ``timeout_s`` that is not
+            ``None`` or a finite number > 0.
     """
 
     oracle: Any
@@ -159,6 +175,7 @@ class Callback(Aero):
     vmap_method: str = "sequential"
     frame_reference: Any = None
     error_log: OracleErrorLog = dataclasses.field(default_factory=OracleErrorLog, repr=False)
+    timeout_s: float | None = None
 
     @property
     def stateless(self) -> bool:
@@ -178,13 +195,19 @@ class Callback(Aero):
                 f"vmap_method={self.vmap_method!r} hands the oracle array-valued requests; "
                 f"{self.oracle!r} does not declare batched = True: use 'sequential'"
             )
+        t = self.timeout_s
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))
+                              or not (math.isfinite(t) and t > 0)):
+            raise ValueError(f"timeout_s must be None or a finite number of seconds > 0, "
+                             f"got {t!r}")
 
     def __call__(self, fc: FlightCondition, ctx: AeroContext) -> AeroResult:
         fc_vec = jnp.stack([jnp.asarray(v, dtype=float) for v in fc])
         pose = {} if ctx.pose is None else {k: jnp.asarray(v, float)
                                              for k, v in ctx.pose._asdict().items()}
         call = _build_call(self.oracle, self.error_log, self.jacobian, self.fd_rel_step,
-                           self.vmap_method, {k: np.shape(v) for k, v in pose.items()})
+                           self.vmap_method, {k: np.shape(v) for k, v in pose.items()},
+                           self.timeout_s)
         out = call(fc_vec, jnp.asarray(ctx.t, float), jnp.asarray(ctx.step, jnp.int32),
                    jnp.asarray(ctx.dt, float), pose)
         return AeroResult(C=out[:6], status=out[6].astype(jnp.int32))
@@ -194,14 +217,15 @@ def _flatten(cb):
     # the log is static and compared by identity: a program traced for one Callback writes to
     # its log only, and is not reused for another Callback of the same oracle
     return (cb.frame_reference,), (_Identity(cb.oracle), cb.jacobian, cb.fd_rel_step,
-                                    cb.vmap_method, cb.error_log)
+                                    cb.vmap_method, cb.error_log, cb.timeout_s)
 
 
 def _unflatten(aux, children):
-    ident, jac, fd, vm, log = aux
+    ident, jac, fd, vm, log, timeout_s = aux
     obj = object.__new__(Callback)
     for k, v in (("oracle", ident.obj), ("jacobian", jac), ("fd_rel_step", fd),
-                 ("vmap_method", vm), ("frame_reference", children[0]), ("error_log", log)):
+                 ("vmap_method", vm), ("frame_reference", children[0]), ("error_log", log),
+                 ("timeout_s", timeout_s)):
         object.__setattr__(obj, k, v)
     return obj
 
@@ -238,6 +262,9 @@ def _reply_vector(reply, n=None) -> np.ndarray:
             raise ValueError(f"batched oracle returned coefficients of shape {C.shape}; "
                              f"expected (6, {n}) (one row per coefficient)")
         out = np.concatenate([C.T, np.broadcast_to(status, (n,))[:, None]], axis=1)
+    if not np.all(np.isin(out[..., 6], (0.0, 1.0, 2.0))):  # 0 ok, 1 out of range, 2 failed
+        raise ValueError(f"oracle returned status {reply.status!r}; a status is 0 (ok), "
+                         "1 (out of range) or 2 (failed)")
     if not np.all(np.isfinite(out[..., :6])[out[..., 6] != STATUS_FAILED]):
         raise ValueError("oracle returned non-finite coefficients with a status other than "
                          "failed")
@@ -248,6 +275,43 @@ def _failed(shape=()) -> np.ndarray:
     out = np.full(shape + (7,), np.nan)
     out[..., 6] = STATUS_FAILED
     return out
+
+
+class _Calls:
+    """The oracle's calls, each under a timeout (``None``: called directly)."""
+
+    def __init__(self, timeout_s):
+        self.timeout_s = timeout_s
+        self._hung = None  # the thread of a call that timed out, while it still runs
+        self._lock = threading.Lock()
+
+    def __call__(self, fn, *args):
+        if self.timeout_s is None:
+            return fn(*args)
+        with self._lock:
+            if self._hung is not None and self._hung.is_alive():
+                raise OracleTimeout(
+                    f"not called: an earlier call that did not answer within "
+                    f"{self.timeout_s:g} s is still running")
+        box = {}
+
+        def target():
+            try:
+                box["value"] = fn(*args)
+            except BaseException as e:  # noqa: BLE001 - handed to the waiting caller
+                box["error"] = e
+
+        th = threading.Thread(target=target, name="sixdof-oracle-call", daemon=True)
+        th.start()
+        th.join(self.timeout_s)
+        if th.is_alive():
+            with self._lock:
+                self._hung = th
+            raise OracleTimeout(f"the oracle did not answer within {self.timeout_s:g} s "
+                                f"(timeout_s; the call is left running in a daemon thread)")
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
 
 
 def _batch_shape(fc_vec, t, step, dt, pose, pose_shapes):
@@ -267,9 +331,10 @@ def _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape):
 
 
 def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
-                vmap_method: str, pose_shapes: dict):
+                vmap_method: str, pose_shapes: dict, timeout_s=None):
     """The custom-JVP callback function for one oracle, its error log and settings (built per
     trace: nothing global keeps the oracle alive beyond JAX's own compilation cache)."""
+    ask = _Calls(timeout_s)
     batched_mode = vmap_method != "sequential"
     has_jac = callable(getattr(oracle, "jacobian", None))
     oracle_wrt = tuple(getattr(oracle, "jacobian_wrt", ("fc",))) if has_jac else ()
@@ -277,7 +342,7 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
 
     def evaluate_one(fc_vec, t, step, dt, pose):
         try:
-            return _reply_vector(oracle.evaluate(_request(fc_vec, t, step, dt, pose)))
+            return _reply_vector(ask(oracle.evaluate, _request(fc_vec, t, step, dt, pose)))
         except Exception as e:  # noqa: BLE001 - any oracle failure is a failed step
             log.record(oracle, np.asarray(step).item(), np.asarray(t).item(), e)
             return _failed()
@@ -292,16 +357,30 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
                             fc=FlightCondition(*[fc[:, j] for j in range(_N_FC)]),
                             pose=pb or None)
         try:
-            return _reply_vector(oracle.evaluate(req), n).reshape(bshape + (7,))
+            return _reply_vector(ask(oracle.evaluate, req), n).reshape(bshape + (7,))
         except Exception as e:  # noqa: BLE001
             log.record(oracle, int(sb.min()) if n else -1, float(tb.min()) if n else math.nan, e)
             return _failed(bshape)
 
     def jac_one(fc_vec, t, step, dt, pose, groups, sources):
+        """``(Js, 1.0)``, or zero Js and ``0.0`` where the oracle failed (recorded)."""
+        stage = ["oracle.jacobian()"]  # what was being asked when it failed
+        try:
+            Js = jac_raw(fc_vec, t, step, dt, pose, groups, sources, stage)
+            bad = [g for g, Jg in zip(groups, Js) if not np.all(np.isfinite(Jg))]
+            if bad:
+                raise ValueError(f"non-finite derivatives with respect to {', '.join(bad)}")
+            return Js, 1.0
+        except Exception as e:  # noqa: BLE001 - as for evaluate: a failed step, recorded
+            log.record(oracle, np.asarray(step).item(), np.asarray(t).item(), e,
+                       context=f"Jacobian ({stage[-1]})")
+            return [np.zeros((6,) + _group_shape(g, pose_shapes)) for g in groups], 0.0
+
+    def jac_raw(fc_vec, t, step, dt, pose, groups, sources, stage):
         req = _request(fc_vec, t, step, dt, pose)
         out = {}
         if "oracle" in sources.values():
-            J = oracle.jacobian(req)
+            J = ask(oracle.jacobian, req)
             J = J if isinstance(J, dict) else {"fc": J}
             for g, src in sources.items():
                 if src == "oracle":
@@ -311,6 +390,7 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
                         out[g] = np.asarray(J[g], float)
         fd = [g for g, src in sources.items() if src == "fd"]
         if fd:
+            stage.append("finite differences of evaluate()")
             x0, sizes = [], []
             for g in fd:
                 v = _group_value(g, fc_vec, t, dt, pose)
@@ -326,12 +406,17 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
                 dtx = vals["dt"][0] if "dt" in vals else dt
                 px = {k: (vals[f"pose.{k}"].reshape(pose_shapes[k]) if f"pose.{k}" in vals else v)
                       for k, v in pose.items()}
-                return _reply_vector(oracle.evaluate(_request(fcx, tx, step, dtx, px)))[:6]
+                r = _reply_vector(ask(oracle.evaluate, _request(fcx, tx, step, dtx, px)))
+                if r[6] == STATUS_FAILED:
+                    raise RuntimeError("evaluate() answered with the failed status at a "
+                                       "finite-difference point")
+                return r[:6]
 
             Jfd = central_difference_jacobian(f, x0, fd_rel_step)
             for g, cols in zip(fd, np.split(Jfd, np.cumsum(sizes)[:-1], axis=1)):
                 out[g] = cols
         res = []
+        stage.append("its reply")
         for g in groups:
             shape = (6,) + _group_shape(g, pose_shapes)
             Jg = np.asarray(out[g], float).reshape(shape)
@@ -355,7 +440,9 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
             return out, jnp.zeros_like(out)
         sources = {g: _source(g) for g in live}
         groups = tuple(live)
-        J = _jacobian_callback(groups, sources)(fc_vec, t, step, dt, pose)
+        *J, ok = _jacobian_callback(groups, sources)(fc_vec, t, step, dt, pose)
+        # a Jacobian the oracle failed to give fails the step, as a failed evaluate does
+        out = jnp.where(ok[..., None] > 0.5, out, _FAILED_ROW)
         dC = sum(jnp.tensordot(Jg, live[g], axes=jnp.ndim(live[g])) for Jg, g in zip(J, groups))
         return out, jnp.concatenate([dC, jnp.zeros(1, dtype=dC.dtype)])
 
@@ -383,16 +470,19 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
             f"differentiate with respect to what {name!r} depends on")
 
     def _jacobian_callback(groups, sources):
+        # the Jacobians, then a flag: 1.0 where the oracle gave them, 0.0 where it failed
         shapes = [jax.ShapeDtypeStruct((6,) + _group_shape(g, pose_shapes), jnp.float64)
-                  for g in groups]
+                  for g in groups] + [jax.ShapeDtypeStruct((), jnp.float64)]
 
         def host(fc_vec, t, step, dt, pose):
             bshape = _batch_shape(fc_vec, t, step, dt, pose, pose_shapes)
             if bshape == ():
-                return jac_one(fc_vec, t, step, dt, pose, groups, sources)
+                Js, ok = jac_one(fc_vec, t, step, dt, pose, groups, sources)
+                return [*Js, np.float64(ok)]
             n, fc, tb, sb, db, pb = _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape)
             rows = [jac_one(fc[i], tb[i], sb[i], db[i], {k: v[i] for k, v in pb.items()},
                             groups, sources) for i in range(n)]
+            rows = [[*Js, np.float64(ok)] for Js, ok in rows]
             return [np.stack([r[j] for r in rows]).reshape(bshape + s.shape)
                     for j, s in enumerate(shapes)]
 
@@ -417,6 +507,9 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
         return jac
 
     return call
+
+
+_FAILED_ROW = np.array([np.nan] * 6 + [STATUS_FAILED], dtype=float)
 
 
 def _group_shape(g, pose_shapes):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import threading
 from typing import NamedTuple
 
-__all__ = ["OracleError", "OracleErrorLog", "MAX_ERRORS"]
+__all__ = ["OracleError", "OracleErrorLog", "OracleTimeout", "MAX_ERRORS"]
 
 #: records kept per log: the first failure matters, later ones are usually its echo
 MAX_ERRORS = 32
@@ -41,6 +41,10 @@ class OracleError(NamedTuple):
                 f"{self.type}: {self.message}")
 
 
+class OracleTimeout(TimeoutError):
+    """An oracle call that did not answer within its Callback's ``timeout_s``."""
+
+
 class OracleErrorLog:
     """A thread-safe, bounded list of :class:`OracleError`, oldest first.
 
@@ -53,15 +57,17 @@ class OracleErrorLog:
         self._errors: list[OracleError] = []
         self._lock = threading.Lock()
 
-    def record(self, oracle, step, t, exc: BaseException) -> None:
+    def record(self, oracle, step, t, exc: BaseException, context: str = "") -> None:
         """Keep the failure ``exc`` of ``oracle`` at step index ``step`` and time ``t`` [s].
 
-        The step is offset by the oracle's ``step_offset`` (a chunked coupled run counts each
-        chunk's steps from 0; the record gives the oracle's own numbering). Past
+        ``context``, when given, starts the message (what the bridge was asking for, e.g. the
+        Jacobian). The step is offset by the oracle's ``step_offset`` (a chunked coupled run
+        counts each chunk's steps from 0; the record gives the oracle's own numbering). Past
         ``max_errors`` records, later failures are dropped.
         """
         step = int(step) + int(getattr(oracle, "step_offset", 0) or 0)
-        err = OracleError(step, float(t), type(exc).__name__, str(exc))
+        msg = f"{context}: {exc}" if context else str(exc)
+        err = OracleError(step, float(t), type(exc).__name__, msg)
         with self._lock:
             if len(self._errors) < self.max_errors:
                 self._errors.append(err)
