@@ -50,6 +50,9 @@ class WireClient:
         token: the server's token, if it has one.
         timeout: seconds to wait for each reply (a step of a slow solver needs more).
         connect_timeout: seconds to connect and shake hands.
+        run: the run key sent in ``hello``: the server keeps this session's checkpoints under
+            it, and a later session restores them only with the same key (``None``: the
+            server's id of this session, so no other session can restore them).
 
     Attributes:
         hello: the server's handshake reply (backend name, ``stateless``, ``jacobian``, ...).
@@ -59,7 +62,7 @@ class WireClient:
         ServerGone: no server, or the handshake failed; WireError: the server refused us.
     """
 
-    def __init__(self, address, *, token=None, timeout=60.0, connect_timeout=10.0):
+    def __init__(self, address, *, token=None, timeout=60.0, connect_timeout=10.0, run=None):
         self.host, self.port = parse_address(address)
         self.url = f"tcp://{self.host}:{self.port}"
         self.timeout = timeout
@@ -76,6 +79,8 @@ class WireClient:
         hello = {"type": "hello", "protocol": P.PROTOCOL, "version": P.VERSION}
         if token is not None:
             hello["token"] = token
+        if run is not None:
+            hello["run"] = str(run)
         self.hello = self.call(hello, timeout=connect_timeout)
 
     def call(self, msg: dict, *, timeout=None, what=None) -> dict:

@@ -15,7 +15,7 @@ import struct
 import time
 
 __all__ = ["PROTOCOL", "VERSION", "MAX_FRAME_BYTES", "TYPES", "ProtocolError", "encode",
-           "decode", "send", "recv", "floats", "floats_or_nan", "check"]
+           "decode", "send", "recv", "floats", "floats_or_nan", "check", "is_number"]
 
 PROTOCOL = "sixdof-wire"
 VERSION = 1
@@ -94,7 +94,7 @@ def _recv_exact(sock: socket.socket, n: int, deadline: float | None) -> bytes:
 
 
 def recv(sock: socket.socket, *, timeout: float | None, frame_timeout: float | None = None,
-         max_bytes: int = MAX_FRAME_BYTES) -> dict:
+         max_bytes: int = MAX_FRAME_BYTES, deadline: float | None = None) -> dict:
     """Read one frame and decode it.
 
     Arguments:
@@ -102,17 +102,26 @@ def recv(sock: socket.socket, *, timeout: float | None, frame_timeout: float | N
         timeout: seconds to wait for the first byte of the frame (``None``: forever).
         frame_timeout: seconds for the whole frame once it has started (slow writers).
         max_bytes: the size limit.
+        deadline: a ``time.monotonic()`` time by which the whole frame must have arrived (the
+            server's handshake deadline), besides ``timeout`` and ``frame_timeout``.
 
     Raises:
         socket.timeout: nothing (or not all of the frame) arrived in time.
         ConnectionError: the peer closed the connection.
         ProtocolError: an oversized length or a bad body.
     """
+    if deadline is not None:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise socket.timeout("no frame before the deadline")
+        timeout = left if timeout is None else min(timeout, left)
     sock.settimeout(timeout)
     first = sock.recv(1)
     if not first:
         raise ConnectionError("peer closed the connection")
-    deadline = None if frame_timeout is None else time.monotonic() + frame_timeout
+    if frame_timeout is not None:
+        ends = time.monotonic() + frame_timeout
+        deadline = ends if deadline is None else min(deadline, ends)
     head = first + _recv_exact(sock, _HEADER.size - 1, deadline)
     (n,) = _HEADER.unpack(head)
     if n > max_bytes:
@@ -132,6 +141,17 @@ def send(sock: socket.socket, msg: dict, *, timeout: float | None = None) -> int
 # field checks (the receiving side validates every field it uses)
 
 
+def is_number(v) -> bool:
+    """Whether ``v`` is a JSON number that is a finite double (not a bool, not a string, not an
+    integer like ``10**400`` that no double holds)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int beyond the doubles
+        return False
+
+
 def check(msg: dict, key: str, kind, *, optional=False):
     """``msg[key]`` if it has the accepted kind, else :class:`ProtocolError` naming it.
 
@@ -145,8 +165,7 @@ def check(msg: dict, key: str, kind, *, optional=False):
     v = msg[key]
     ok = {
         int: isinstance(v, int) and not isinstance(v, bool),
-        float: isinstance(v, (int, float)) and not isinstance(v, bool)
-        and math.isfinite(float(v)),
+        float: is_number(v),
         str: isinstance(v, str),
         dict: isinstance(v, dict),
         list: isinstance(v, list),
@@ -162,14 +181,13 @@ def check(msg: dict, key: str, kind, *, optional=False):
 def floats(v, n: int | None, what: str) -> list:
     """A list of ``n`` finite JSON numbers (or of any length for ``n=None``)."""
     if not isinstance(v, list) or (n is not None and len(v) != n) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v):
+            is_number(x) for x in v):
         raise ProtocolError("field", f"{what} must be a list of {n or 'some'} finite numbers")
     return [float(x) for x in v]
 
 
 def floats_or_nan(v, n: int, what: str) -> list:
     """A list of ``n`` numbers where ``null`` stands for a non-finite value (replies)."""
-    if not isinstance(v, list) or len(v) != n or not all(
-            x is None or (isinstance(x, (int, float)) and not isinstance(x, bool)) for x in v):
+    if not isinstance(v, list) or len(v) != n or not all(x is None or is_number(x) for x in v):
         raise ProtocolError("field", f"{what} must be a list of {n} numbers (or null)")
     return [math.nan if x is None else float(x) for x in v]

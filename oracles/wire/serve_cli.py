@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import stat
 import sys
 import threading
 from pathlib import Path
 
 from ..fun3d import communicator, mpi
 from .backends import BACKENDS, SOLVER_BACKENDS, make_backend
-from .server import OracleServer
+from .server import OracleServer, is_loopback
 
-__all__ = ["add_arguments", "run", "main"]
+__all__ = ["add_arguments", "read_token", "run", "main"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -31,7 +33,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--oracle", required=True, choices=BACKENDS, help="the backend to serve")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=0, help="port (default 0: any free port)")
-    p.add_argument("--token-file", type=Path, help="file holding the shared token")
+    p.add_argument("--token-file", type=Path, help="file holding the shared token (on an "
+                   "address that is not loopback: readable and writable by its owner only)")
+    p.add_argument("--allow-open-token-file", action="store_true",
+                   help="use a token file that others can read or write on a public bind")
     p.add_argument("--checkpoint-dir", type=Path, help="directory for checkpoints")
     p.add_argument("--project", type=Path, metavar="DIR",
                    help="the flow solver's project directory (--oracle fun3d: required; "
@@ -41,6 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-sessions", type=int, default=None,
                    help="concurrent sessions (default 64; a flow solver: 1, the only value)")
     p.add_argument("--idle-timeout", type=float, default=300.0)
+    p.add_argument("--handshake-timeout", type=float, default=5.0, metavar="S",
+                   help="seconds a new connection has to send its hello (default 5)")
     p.add_argument("--mpi-silence", type=float, default=None, metavar="S",
                    help="under mpiexec -n N (--oracle fun3d): seconds a follower rank waits "
                         "without word from rank 0 before it aborts the job (default 120)")
@@ -48,6 +55,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _one_line(e) -> str:
     return " ".join(str(e).split())
+
+
+def read_token(path: Path, host: str, allow_open: bool = False) -> str:
+    """The token in ``path`` (its text, stripped: as the client reads it).
+
+    On an address that is not loopback the file must be private (no permission bits for group
+    or others, ``mode & 0o077 == 0``), as ssh requires of a key: anyone who can read it can
+    drive the solver, anyone who can write it can lock its owner out.
+
+    Raises:
+        ValueError: unreadable, empty, or open to others on a public bind without
+        ``allow_open``.
+    """
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+        token = path.read_text().strip()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read --token-file: {e}") from None
+    if not token:
+        raise ValueError("the token file is empty")
+    if mode & 0o077 and not allow_open and not is_loopback(host):
+        raise ValueError(f"the token file {str(path)!r} has mode {mode:o}: group or others can "
+                         f"read or write it, and --host {host} is not loopback; chmod 600 it, "
+                         "or give --allow-open-token-file")
+    return token
 
 
 def run(args) -> int:
@@ -67,13 +99,14 @@ def run(args) -> int:
     token = None
     if args.token_file is not None:
         try:
-            token = args.token_file.read_text().strip()
-        except OSError as e:
-            print(f"error: cannot read --token-file: {e}", file=sys.stderr)
+            token = read_token(args.token_file, args.host, args.allow_open_token_file)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
             return 2
-        if not token:
-            print("error: the token file is empty", file=sys.stderr)
-            return 2
+    if not args.handshake_timeout > 0:
+        print(f"error: --handshake-timeout must be > 0 seconds, got {args.handshake_timeout:g}",
+              file=sys.stderr)
+        return 2
     project = getattr(args, "project", None)
     max_sessions = args.max_sessions
     checkpoint_dir = args.checkpoint_dir
@@ -122,7 +155,7 @@ def _setup_error(e) -> str:
 def _server(args, factory, token, checkpoint_dir, max_sessions):
     return OracleServer(factory, name=args.oracle, host=args.host, port=args.port, token=token,
                         checkpoint_dir=checkpoint_dir, max_sessions=max_sessions,
-                        idle_timeout=args.idle_timeout)
+                        idle_timeout=args.idle_timeout, handshake_timeout=args.handshake_timeout)
 
 
 def _ready(args, server, checkpoint_dir, extra=""):

@@ -35,6 +35,10 @@ class RemoteOracle:
             is computed while the backend is at that step and cached by the server). Needed to
             differentiate through ``jax.checkpoint``: the rematerialized backward pass asks for
             step k's Jacobian after the backend has moved on.
+        run_key: the run the server keeps this oracle's checkpoints under (sent in ``hello``;
+            ``None``: the session's own, so no other session can restore them). Kept across
+            :meth:`connect`; :meth:`bind_run` sets it later (the coupled driver binds its run's
+            fingerprint, docs/wire.md "checkpoint and restore").
 
     Attributes:
         stateless: as the server reports for its backend.
@@ -49,7 +53,7 @@ class RemoteOracle:
 
     def __init__(self, address, *, token=None, token_file=None, timeout=60.0,
                  connect_timeout=10.0, config=None, first_step=0, keep_diagnostics=1 << 16,
-                 prefetch_jacobian=False):
+                 prefetch_jacobian=False, run_key=None):
         if token is None and token_file is not None:
             with open(token_file) as fh:
                 token = fh.read().strip()
@@ -59,6 +63,7 @@ class RemoteOracle:
         self.step_offset = 0
         self.diagnostics: OrderedDict[int, dict] = OrderedDict()
         self._keep = keep_diagnostics
+        self.run_key = run_key
         self.client = None
         self.connect(address, config=config, first_step=first_step)
 
@@ -73,8 +78,9 @@ class RemoteOracle:
         if self.client is not None:
             self.client.close()
         self.failure = None
+        self._session = (config, first_step)
         self.client = WireClient(address, token=self._token, timeout=self._timeout,
-                                 connect_timeout=self._connect_timeout)
+                                 connect_timeout=self._connect_timeout, run=self.run_key)
         stateless = bool(self.client.hello.get("stateless", False))
         if hasattr(self, "stateless") and stateless != self.stateless:
             self.client.close()
@@ -85,6 +91,16 @@ class RemoteOracle:
         self.stateless = stateless
         self._has_jacobian = bool(self.client.hello.get("jacobian", False)) and not stateless
         self.client.init(config, first_step)
+
+    def bind_run(self, run_key: str) -> None:
+        """Keep this oracle's checkpoints under ``run_key`` from now on: a new session on the
+        same server with that key in its ``hello`` (nothing is reconnected when it already has
+        it). Call it before the run's first step or restore."""
+        if run_key == self.run_key and self.client is not None:
+            return
+        self.run_key = run_key
+        config, first_step = self._session
+        self.connect(self.url, config=config, first_step=first_step)
 
     def _step(self, request: OracleRequest, jacobian=False) -> dict:
         k = int(request.step) + self.step_offset
@@ -107,8 +123,9 @@ class RemoteOracle:
         k = int(request.step) + self.step_offset
         C = np.asarray(reply["C"], dtype=float)
         status = reply.get("status", 0)
-        if not isinstance(status, int) or isinstance(status, bool):
-            raise ValueError(f"the oracle server sent status {status!r} for step {k}")
+        if not isinstance(status, int) or isinstance(status, bool) or status not in (0, 1, 2):
+            raise ValueError(f"the oracle server sent status {status!r} for step {k}; a status "
+                             "is 0 (ok), 1 (out of range) or 2 (failed)")
         if status != 2 and not np.all(np.isfinite(C)):
             raise ValueError(f"the oracle server answered non-finite coefficients for step {k}: "
                              f"{[c if math.isfinite(c) else 'nan' for c in C.tolist()]}")

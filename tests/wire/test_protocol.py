@@ -104,14 +104,14 @@ def test_checkpoint_and_restore_resume_the_flow(tmp_path):
         c.init()
         fcs = [FC._replace(alpha=0.01 * (1 + k % 3)) for k in range(8)]
         answers = [c.step(request(k, fc=fcs[k]), k)["C"] for k in range(8)]
-        c2 = WireClient(server.address)  # a fresh session, as after a crash
+        c2 = WireClient(server.address, run="run-1")  # a fresh session, as after a crash
         c2.init()
         for k in range(5):
             c2.step(request(k, fc=fcs[k]), k)
         assert c2.checkpoint("step4") == {"type": "checkpoint", "tag": "step4", "step": 4}
         with pytest.raises(WireError, match="checkpoint tag"):
             c2.checkpoint("../escape")
-        c3 = WireClient(server.address)
+        c3 = WireClient(server.address, run="run-1")  # the same run key: its checkpoints
         c3.init()
         assert c3.restore("step4")["step"] == 4
         assert c3.step(request(4, fc=fcs[4]), 4)["cached"] is True

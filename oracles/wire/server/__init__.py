@@ -7,42 +7,39 @@
 
 * Binds to loopback by default; a non-loopback bind needs a token, checked in the handshake with
   ``hmac.compare_digest``.
+* A connection has ``handshake_timeout`` seconds to shake hands, and any frame before its
+  ``hello`` other than a good ``hello`` ends it; connections still shaking hands are not counted
+  against ``max_connections`` but kept to ``max_handshakes`` (the oldest dropped when a new one
+  comes), so strangers cannot crowd out a client that holds the token.
 * One thread per connection, each with an idle timeout and a per-frame deadline; every fault of
   a connection is confined to it (an error reply, or that connection closed).
 * One session per connection, each with its own backend object from the factory (at most
   ``max_sessions`` at once: 1 for a flow solver that is one process).
 * Step semantics for a stateful backend: step k is computed once; a repeat of an answered step
-  gets the cached answer; any other k is an error, never a second advance.
+  gets the cached answer; any other k is an error, never a second advance (:mod:`.steps`).
+* Checkpoints are kept per run (:mod:`.store`); the request's fields are checked in
+  :mod:`.fields`.
 """
 
 from __future__ import annotations
 
 import hmac
 import ipaddress
-import json
-import math
-import os
-import re
-import shutil
 import socket
 import sys
 import threading
+import time
 import uuid
 from collections import OrderedDict
-from pathlib import Path
 
-import numpy as np
-
-from ...interface import FLIGHT_CONDITION_FIELDS, FlightCondition, OracleReply, OracleRequest
 from .. import protocol as P
 from ..faults import InjectRawReply
+from . import fields
+from .steps import Session, jsonable
+from .store import CheckpointStore
 
 __all__ = ["OracleServer", "is_loopback"]
 
-_TAG = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
-# a coupled step sends ~20 pose arrays; the largest is sub_T_nd (k, 4, 4): 1024 numbers fit
-# k <= 64 substeps per step and keep a step frame under ~0.5 MiB
-_MAX_POSE_KEYS, _MAX_POSE_SIZE = 32, 1024
 _MAX_ERRORS_PER_CONNECTION = 1000
 
 
@@ -63,36 +60,6 @@ class _Fatal(Exception):
         self.code = code
 
 
-def _jsonable(obj, depth=0):
-    if depth > 4:
-        return str(obj)[:200]
-    if isinstance(obj, dict):
-        return {str(k)[:64]: _jsonable(v, depth + 1) for k, v in list(obj.items())[:64]}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v, depth + 1) for v in list(obj)[:256]]
-    if isinstance(obj, (bool, str)) or obj is None:
-        return obj
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj)
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist(), depth)
-    return str(obj)[:200]
-
-
-class _Session:
-    """One client's backend and its step bookkeeping."""
-
-    def __init__(self, backend, first_step: int, cache_size: int):
-        self.backend = backend
-        self.stateless = bool(getattr(backend, "stateless", False))
-        self.first = first_step
-        self.last = None  # the last answered step (stateful)
-        self.cache: OrderedDict[int, dict] = OrderedDict()
-        self.cache_size = cache_size
-
-
 class OracleServer:
     """Serve a backend over TCP.
 
@@ -101,10 +68,14 @@ class OracleServer:
         name: the backend's name, reported in the handshake.
         host, port: where to listen (port 0: any free port, see :attr:`address`).
         token: the shared secret clients must present, or ``None`` (loopback only).
-        checkpoint_dir: where ``checkpoint`` writes (``None``: checkpoints refused).
-        max_connections: concurrent connections; more are told "busy" and closed.
+        checkpoint_dir: where ``checkpoint`` writes, one directory per run (``None``:
+            checkpoints refused).
+        max_connections: concurrent connections past their handshake; more are told "busy".
+        max_handshakes: concurrent connections still shaking hands; when a new one comes and
+            this many wait, the oldest is dropped.
         max_sessions: concurrent sessions (initialized connections).
-        idle_timeout: seconds a connection may wait between frames.
+        handshake_timeout: seconds a new connection has to complete its ``hello``.
+        idle_timeout: seconds a connection may wait between frames (after its ``hello``).
         frame_timeout: seconds a started frame has to arrive in full.
         log: a ``print``-like function for the server log (default: stderr).
 
@@ -113,29 +84,37 @@ class OracleServer:
     """
 
     def __init__(self, factory, *, name="backend", host="127.0.0.1", port=0, token=None,
-                 checkpoint_dir=None, max_connections=64, max_sessions=64, idle_timeout=300.0,
-                 frame_timeout=10.0, cache_size=1 << 16, log=None):
+                 checkpoint_dir=None, max_connections=64, max_handshakes=64, max_sessions=64,
+                 handshake_timeout=5.0, idle_timeout=300.0, frame_timeout=10.0,
+                 cache_size=1 << 16, log=None):
         if not is_loopback(host) and not token:
             raise ValueError(f"refusing to listen on {host!r} (not a loopback address) without a "
                              "token: give --token-file, or bind to 127.0.0.1")
+        if not handshake_timeout > 0:
+            raise ValueError(f"handshake_timeout must be > 0 seconds, got {handshake_timeout!r}")
         self.factory, self.name, self.token = factory, name, token
-        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        self.store = CheckpointStore(checkpoint_dir)
+        self.checkpoint_dir = self.store.root
         self.max_connections, self.max_sessions = max_connections, max_sessions
+        self.max_handshakes = max_handshakes
+        self.handshake_timeout = handshake_timeout
         self.idle_timeout, self.frame_timeout = idle_timeout, frame_timeout
         self.cache_size = cache_size
         self._log = log or (lambda *a: print(*a, file=sys.stderr, flush=True))
         self._lock = threading.Lock()
-        self._n_conn = self._n_sessions = 0
+        self._n_conn = self._n_sessions = 0  # past the handshake; sessions
+        self._pending: OrderedDict[int, socket.socket] = OrderedDict()  # shaking hands
         #: counters: connections, error replies, backend evaluations ("steps"), step requests
-        #: (cached answers included), connections closed for a fatal fault
+        #: (cached answers included), connections closed for a fatal fault, connections dropped
+        #: while shaking hands to make room for a newer one
         self.stats = {"connections": 0, "errors": 0, "steps": 0, "step_requests": 0,
-                      "closed_fatal": 0}
+                      "closed_fatal": 0, "dropped_handshakes": 0}
         self._stop = threading.Event()
         fam = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(fam, socket.SOCK_STREAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._sock.bind((host, port))
-        self._sock.listen(64)
+        self._sock.listen(128)
         self._sock.settimeout(0.2)
         self.address = self._sock.getsockname()[:2]
         self._thread = None
@@ -145,8 +124,7 @@ class OracleServer:
         b = self.factory()
         info = {"stateless": bool(getattr(b, "stateless", False)),
                 "jacobian": callable(getattr(b, "jacobian", None)),
-                "checkpoint": callable(getattr(b, "checkpoint", None))
-                and callable(getattr(b, "restore", None)) and self.checkpoint_dir is not None}
+                "checkpoint": self.store.can(b)}
         close = getattr(b, "close", None)
         if callable(close):
             close()
@@ -156,6 +134,7 @@ class OracleServer:
 
     def serve_forever(self) -> None:
         """Accept connections until :meth:`stop` (each served in its own thread)."""
+        cid = 0
         while not self._stop.is_set():
             try:
                 conn, peer = self._sock.accept()
@@ -165,15 +144,21 @@ class OracleServer:
                 if self._stop.is_set():
                     break
                 continue
+            cid += 1
             with self._lock:
-                busy = self._n_conn >= self.max_connections
-                if not busy:
-                    self._n_conn += 1
-                    self.stats["connections"] += 1
-            if busy:
-                self._reject(conn, "busy", f"too many connections (limit {self.max_connections})")
-                continue
-            threading.Thread(target=self._serve_connection, args=(conn, peer), daemon=True).start()
+                self.stats["connections"] += 1
+                dropped = None
+                if len(self._pending) >= self.max_handshakes:
+                    _, dropped = self._pending.popitem(last=False)
+                    self.stats["dropped_handshakes"] += 1
+                self._pending[cid] = conn
+            if dropped is not None:
+                try:  # its thread sees the end of the stream and ends
+                    dropped.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+            threading.Thread(target=self._serve_connection, args=(conn, peer, cid),
+                             daemon=True).start()
         self._sock.close()
 
     def start(self) -> "OracleServer":
@@ -188,25 +173,21 @@ class OracleServer:
         if self._thread is not None:
             self._thread.join(5.0)
 
-    def _reject(self, conn, code, message):
-        try:
-            P.send(conn, {"type": "error", "code": code, "message": message, "fatal": True},
-                   timeout=1.0)
-        except OSError:
-            pass
-        conn.close()
-
     # -- one connection -------------------------------------------------------------------------
 
-    def _serve_connection(self, conn: socket.socket, peer) -> None:
-        state = {"hello": False, "session": None, "errors": 0}
+    def _serve_connection(self, conn: socket.socket, peer, cid: int) -> None:
+        state = {"hello": False, "session": None, "errors": 0, "run": None, "cid": cid}
+        shake_until = time.monotonic() + self.handshake_timeout
         try:
             while not self._stop.is_set():
                 try:
-                    msg = P.recv(conn, timeout=self.idle_timeout, frame_timeout=self.frame_timeout)
+                    msg = P.recv(conn, timeout=self.idle_timeout, frame_timeout=self.frame_timeout,
+                                 deadline=None if state["hello"] else shake_until)
                 except P.ProtocolError as e:
-                    if e.code == "size":  # the stream cannot be resynchronized
-                        raise _Fatal("size", str(e)) from None
+                    # an oversized length cannot be resynchronized; before hello, nothing but
+                    # a good hello is taken
+                    if e.code == "size" or not state["hello"]:
+                        raise _Fatal(e.code, str(e)) from None
                     if self._error(conn, state, e.code, str(e)):
                         break
                     continue
@@ -219,8 +200,6 @@ class OracleServer:
                 except InjectRawReply as e:
                     conn.sendall(e.data)
                     break
-                if reply is None:
-                    break
                 P.send(conn, reply, timeout=self.frame_timeout)
                 if reply["type"] == "bye":
                     break
@@ -229,8 +208,9 @@ class OracleServer:
                 self.stats["closed_fatal"] += 1
             self._error(conn, state, e.code, str(e), fatal=True)
         except (socket.timeout, TimeoutError):
-            self._error(conn, state, "timeout", "connection idle or frame incomplete past its "
-                        "deadline; closing", fatal=True)
+            what = ("connection idle or frame incomplete past its deadline" if state["hello"] else
+                    f"no hello within the handshake deadline ({self.handshake_timeout:g} s)")
+            self._error(conn, state, "timeout", f"{what}; closing", fatal=True)
         except (ConnectionError, OSError):
             pass
         except Exception as e:  # noqa: BLE001 - a server bug stays in this connection
@@ -238,14 +218,10 @@ class OracleServer:
         finally:
             s = state["session"]
             if s is not None:
-                close = getattr(s.backend, "close", None)
-                try:
-                    if callable(close):
-                        close()
-                except Exception as e:  # noqa: BLE001
-                    self._log(f"sixdof-wire: backend close failed: {e}")
+                s.close(self._log)
             with self._lock:
-                self._n_conn -= 1
+                if self._pending.pop(cid, None) is None and state["hello"]:
+                    self._n_conn -= 1
                 if s is not None:
                     self._n_sessions -= 1
             try:
@@ -262,7 +238,8 @@ class OracleServer:
             fatal = True
             message = f"{message} (too many errors on this connection)"
         msg = {"type": "error", "code": code, "message": message[:500], "fatal": fatal}
-        if isinstance(step, int) and not isinstance(step, bool):
+        if isinstance(step, int) and not isinstance(step, bool) and \
+                -fields.MAX_STEP < step < fields.MAX_STEP:
             msg["step"] = step
         try:
             P.send(conn, msg, timeout=1.0)
@@ -274,28 +251,34 @@ class OracleServer:
 
     def _handle(self, msg: dict, state: dict):
         kind = msg["type"]
+        if not state["hello"]:
+            if kind != "hello":
+                raise _Fatal("order", f"{kind} before hello: the handshake comes first")
+            return self._hello(msg, state)
         if kind == "bye":
             return {"type": "bye"}
         if kind == "hello":
-            return self._hello(msg, state)
-        if not state["hello"]:
-            raise _Fatal("order", f"{kind} before hello: the handshake comes first")
+            raise P.ProtocolError("order", "hello twice")
         if kind == "init":
             return self._init(msg, state)
         s = state["session"]
         if s is None:
             raise P.ProtocolError("order", f"{kind} before init")
         if kind == "step":
-            return self._step(msg, s)
+            req = fields.step_request(msg)
+            want_J = P.check(msg, "jacobian", bool, optional=True) or False
+            with self._lock:
+                self.stats["step_requests"] += 1
+            return s.step(req, want_J)
         if kind == "checkpoint":
-            return self._checkpoint(msg, s)
+            tag = fields.tag(msg)
+            return {"type": "checkpoint", "tag": tag, "step": self.store.write(s, tag)}
         if kind == "restore":
-            return self._restore(msg, s)
+            tag = fields.tag(msg)
+            return {"type": "restore", "tag": tag, "step": self.store.read(s, tag)}
         raise P.ProtocolError("type", f"a client does not send {kind!r} messages")
 
     def _hello(self, msg, state):
-        if state["hello"]:
-            raise P.ProtocolError("order", "hello twice")
         proto, version = msg.get("protocol"), msg.get("version")
         if proto != P.PROTOCOL or version != P.VERSION or isinstance(version, bool):
             raise _Fatal("version", f"this server speaks {P.PROTOCOL} version {P.VERSION}; got "
@@ -305,7 +288,18 @@ class OracleServer:
             if not isinstance(given, str) or not hmac.compare_digest(
                     given.encode("utf-8", "replace"), self.token.encode()):
                 raise _Fatal("auth", "bad or missing token")
-        state["hello"] = True
+        try:
+            run = fields.run_key(msg)
+        except P.ProtocolError as e:
+            raise _Fatal(e.code, str(e)) from None
+        with self._lock:
+            if self._n_conn >= self.max_connections:
+                raise _Fatal("busy", f"too many connections (limit {self.max_connections})")
+            if self._pending.pop(state["cid"], None) is None:  # dropped meanwhile
+                raise ConnectionError("dropped while shaking hands")
+            self._n_conn += 1
+            state["hello"] = True
+        state["run"] = run
         return {"type": "hello", "protocol": P.PROTOCOL, "version": P.VERSION,
                 "backend": self.name, "max_frame_bytes": P.MAX_FRAME_BYTES, **self.backend_info}
 
@@ -313,7 +307,7 @@ class OracleServer:
         if state["session"] is not None:
             raise P.ProtocolError("order", "init twice on one connection")
         config = P.check(msg, "config", dict, optional=True) or {}
-        first = P.check(msg, "first_step", int, optional=True) or 0
+        first = fields.first_step(msg)
         with self._lock:
             if self._n_sessions >= self.max_sessions:
                 raise _Fatal("busy", f"the backend serves at most {self.max_sessions} session(s) "
@@ -328,145 +322,12 @@ class OracleServer:
             with self._lock:
                 self._n_sessions -= 1
             raise _Fatal("backend", f"backend init failed: {type(e).__name__}: {e}") from None
-        state["session"] = _Session(backend, first, self.cache_size)
-        return {"type": "init", "backend": self.name, "first_step": first,
-                "info": _jsonable(info or {})}
 
-    def _request(self, msg) -> OracleRequest:
-        k = P.check(msg, "step", int)
-        t, dt = P.check(msg, "t", float), P.check(msg, "dt", float)
-        fc = FlightCondition(*P.floats(msg.get("fc"), len(FLIGHT_CONDITION_FIELDS), "step.fc"))
-        pose = msg.get("pose")
-        if pose is not None:
-            if not isinstance(pose, dict) or len(pose) > _MAX_POSE_KEYS:
-                raise P.ProtocolError("field", f"step.pose must be an object of at most "
-                                               f"{_MAX_POSE_KEYS} arrays")
-            arrays = {}
-            for key, v in pose.items():
-                try:
-                    a = np.asarray(v, dtype=float)
-                except (TypeError, ValueError):
-                    raise P.ProtocolError("field", f"step.pose.{key[:40]} is not a numeric "
-                                                   "array") from None
-                if a.size > _MAX_POSE_SIZE or not np.all(np.isfinite(a)):
-                    raise P.ProtocolError("field", f"step.pose.{key[:40]} must hold at most "
-                                                   f"{_MAX_POSE_SIZE} finite numbers")
-                arrays[key] = a
-            pose = arrays
-        return OracleRequest(t=t, step=k, dt=dt, fc=fc, pose=pose)
+        def counted():
+            with self._lock:
+                self.stats["steps"] += 1
 
-    def _evaluate(self, s: _Session, req: OracleRequest, want_J: bool) -> dict:
-        try:
-            reply = s.backend.evaluate(req)
-            if not isinstance(reply, OracleReply):
-                reply = OracleReply(*reply) if isinstance(reply, tuple) else OracleReply(C=reply)
-            C = np.asarray(reply.C, dtype=float).reshape(-1)
-            if C.shape != (6,):
-                raise ValueError(f"backend returned coefficients of shape {C.shape}; "
-                                 "expected (6,)")
-            out = {"type": "step", "step": req.step, "C": C.tolist(),
-                   "status": int(reply.status), "diagnostics": _jsonable(reply.diagnostics or {})}
-        except InjectRawReply:
-            raise
-        except Exception as e:  # noqa: BLE001 - the backend's failure, reported to the client
-            raise P.ProtocolError("backend", f"backend failed at step {req.step}: "
-                                             f"{type(e).__name__}: {e}") from None
-        if want_J:
-            out["J"] = self._jacobian(s, req)
-        with self._lock:
-            self.stats["steps"] += 1
-        return out
-
-    def _jacobian(self, s, req):
-        jac = getattr(s.backend, "jacobian", None)
-        if not callable(jac):
-            raise P.ProtocolError("jacobian", "this backend supplies no jacobian")
-        try:
-            J = np.asarray(jac(req), dtype=float)
-        except Exception as e:  # noqa: BLE001
-            raise P.ProtocolError("backend", f"backend jacobian failed at step {req.step}: {e}")
-        if J.shape != (6, len(FLIGHT_CONDITION_FIELDS)):
-            raise P.ProtocolError("backend", f"backend jacobian has shape {J.shape}; "
-                                             "expected (6, 12)")
-        return J.tolist()
-
-    def _step(self, msg, s: _Session):
-        req = self._request(msg)
-        with self._lock:
-            self.stats["step_requests"] += 1
-        want_J = P.check(msg, "jacobian", bool, optional=True) or False
-        k = req.step
-        if s.stateless:
-            return self._evaluate(s, req, want_J)
-        if k in s.cache:
-            entry = s.cache[k]
-            if not np.allclose(entry["fc"], list(req.fc), rtol=1e-9, atol=0.0) or \
-                    not math.isclose(entry["t"], req.t, rel_tol=1e-12, abs_tol=1e-15):
-                raise P.ProtocolError("mismatch", f"step {k} repeated with another state than "
-                                                  "the one answered (a stateful backend serves "
-                                                  "one trajectory)")
-            reply = dict(entry["reply"], cached=True)
-            if want_J and "J" not in reply:
-                if k != s.last:
-                    raise P.ProtocolError("jacobian", f"jacobian of step {k} asked after the "
-                                                      f"backend moved on to step {s.last}")
-                entry["reply"]["J"] = reply["J"] = self._jacobian(s, req)
-            return reply
-        expected = s.first if s.last is None else s.last + 1
-        if k != expected:
-            raise P.ProtocolError("order", f"step {k} out of order: expected step {expected} "
-                                           "or a repeat of an answered step")
-        out = self._evaluate(s, req, want_J)
-        s.last = k
-        s.cache[k] = {"fc": list(req.fc), "t": req.t, "reply": out}
-        while len(s.cache) > s.cache_size:
-            s.cache.popitem(last=False)
-        return dict(out, cached=False)
-
-    def _tag_path(self, msg, s):
-        tag = P.check(msg, "tag", str)
-        if not _TAG.match(tag):
-            raise P.ProtocolError("field", "a checkpoint tag is 1-64 characters of "
-                                           "[A-Za-z0-9_.-] not starting with '.' or '-'")
-        if self.checkpoint_dir is None or not (callable(getattr(s.backend, "checkpoint", None))
-                                               and callable(getattr(s.backend, "restore", None))):
-            raise P.ProtocolError("checkpoint", "this server does not checkpoint (no "
-                                                "--checkpoint-dir, or the backend cannot)")
-        return tag, self.checkpoint_dir / tag
-
-    def _checkpoint(self, msg, s):
-        tag, path = self._tag_path(msg, s)
-        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        tmp = self.checkpoint_dir / f".tmp-{uuid.uuid4().hex}"
-        tmp.mkdir()
-        try:
-            s.backend.checkpoint(tmp)
-            entry = s.cache.get(s.last)
-            with open(tmp / "wire.json", "w") as fh:
-                json.dump({"first": s.first, "last": s.last, "entry": entry}, fh)
-                fh.flush()
-                os.fsync(fh.fileno())
-            if path.exists():
-                shutil.rmtree(path)
-            os.replace(tmp, path)
-        except Exception as e:  # noqa: BLE001
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise P.ProtocolError("backend", f"checkpoint {tag!r} failed: {type(e).__name__}: {e}")
-        return {"type": "checkpoint", "tag": tag, "step": s.last}
-
-    def _restore(self, msg, s):
-        tag, path = self._tag_path(msg, s)
-        try:
-            with open(path / "wire.json") as fh:
-                meta = json.load(fh)
-            s.backend.restore(path)
-        except FileNotFoundError:
-            raise P.ProtocolError("checkpoint", f"no checkpoint {tag!r}") from None
-        except Exception as e:  # noqa: BLE001
-            raise P.ProtocolError("backend", f"restore {tag!r} failed: {type(e).__name__}: {e}")
-        s.first, s.last = meta["first"], meta["last"]
-        s.cache.clear()
-        if meta["entry"] is not None:
-            s.cache[s.last] = meta["entry"]
-        return {"type": "restore", "tag": tag, "step": s.last}
-
+        run = state["run"] or f"session-{uuid.uuid4().hex[:16]}"
+        state["session"] = Session(backend, first, self.cache_size, run, counted)
+        return {"type": "init", "backend": self.name, "first_step": first, "run": run,
+                "info": jsonable(info or {})}
