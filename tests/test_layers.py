@@ -229,7 +229,7 @@ def test_the_graph_is_found(ours):
     graph, files = ours
     assert len(files) > 80 and sum(map(len, graph.values())) > 200
     assert "sixdof_jax.batch.sharded" in graph["sixdof_jax.batch"]  # a package's own import
-    assert "oracles.interface" in graph["oracles.wire.server"]      # a relative one, resolved
+    assert "oracles.interface" in graph["oracles.wire.server.fields"]  # a relative one
 
 
 def test_no_import_cycle(ours):

@@ -194,7 +194,7 @@ def runs(tmp_path_factory):
     try:
         out["ready_two"] = list(srv.lines)
         out["ranks_two"] = sorted(ranks)
-        c = WireClient(srv.address, timeout=TIMEOUT)
+        c = WireClient(srv.address, timeout=TIMEOUT, run="two")  # the restore's run key
         out["info_two"] = c.init({})["info"]
         out["C_two"] = _steps(c, reqs[:3])
         out["checkpoint"] = c.checkpoint("s2")
@@ -206,13 +206,13 @@ def runs(tmp_path_factory):
     finally:
         _end(srv, ranks)
     out["calls_two"] = _calls(base / "two.jsonl")
-    out["ck_files"] = sorted(p.name for p in (two / "wire_checkpoints" / "s2").iterdir())
+    out["ck_files"] = sorted(p.name for p in (two / "wire_checkpoints" / "two" / "s2").iterdir())
 
     # a new two-rank server on the same project restores s2; then rank 0 is killed
     srv = _server(2, two, base / "two_restored.jsonl")
     ranks = _ranks(srv.proc.pid)
     try:
-        c = WireClient(srv.address, timeout=TIMEOUT)
+        c = WireClient(srv.address, timeout=TIMEOUT, run="two")
         c.init({})
         out["restored"] = c.restore("s2")
         out["C_res"] = _steps(c, reqs[3:])

@@ -153,7 +153,9 @@ def runs(setup):
     t_start = time.monotonic()
     log_a = s["base"] / "calls_a.jsonl"
     with _server(s["project"]("a"), log_a) as srv:
-        remote = RemoteOracle(srv.address, config=s["config"], timeout=TIMEOUT)
+        # one run key for the three servers: the resume restores the failed run's checkpoints
+        remote = RemoteOracle(srv.address, config=s["config"], timeout=TIMEOUT,
+                              run_key="fun3d-served")
         # one solver per server: a second session is refused while this one is open
         with pytest.raises(WireError, match=r"at most 1 session\(s\) at a time \(one flow solver"):
             RemoteOracle(srv.address, config=s["config"], timeout=TIMEOUT)

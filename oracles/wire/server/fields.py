@@ -29,8 +29,8 @@ TAG_RULE = "1-64 characters of [A-Za-z0-9_.-] not starting with '.' or '-'"
 def _numeric_array(v, what: str) -> np.ndarray:
     """A rectangular nested list of finite JSON numbers as an array (strings, bools, ``null``,
     ragged lists and numbers no double holds are refused)."""
-    bad = P.ProtocolError("field", f"{what} must be a rectangular array of at most "
-                                   f"{MAX_POSE_SIZE} finite numbers")
+    bad = P.ProtocolError("field", f"{what} must hold at most {MAX_POSE_SIZE} finite numbers "
+                                   "(a rectangular array of JSON numbers)")
     level, shape, n = [v], [], 0
     while any(isinstance(x, list) for x in level):  # breadth first: no recursion to exhaust
         if not all(isinstance(x, list) for x in level) or len({len(x) for x in level}) != 1:
