@@ -389,3 +389,27 @@ def test_an_open_token_file_is_refused_on_a_public_bind(tmp_path, monkeypatch, c
         os.chmod(token, m)
         with pytest.raises(_NoServer):
             serve_cli.main(["--oracle", "anf", "--token-file", str(token), *argv])
+
+
+def test_remote_oracle_binds_its_run_and_keeps_it_across_sessions(tmp_path):
+    from sixdof_jax.aero.remote import RemoteOracle
+
+    server, made = serve("lagging", checkpoint_dir=tmp_path, tau_s=1e-3)
+    try:
+        o = RemoteOracle(server.address, timeout=10.0)
+        o.bind_run("fp-1")  # a new session with the key, before any step
+        for k in range(3):
+            o.evaluate(request(k))
+        o.checkpoint("step2")
+        o.close()
+        assert (tmp_path / "fp-1" / "step2").is_dir()
+        again = RemoteOracle(server.address, timeout=10.0, run_key="fp-1")
+        assert again.restore("step2")["step"] == 2
+        assert again.evaluate(request(3)).C.tolist() == _flow([FC] * 4, 1e-3)[3]
+        again.close()
+        other = RemoteOracle(server.address, timeout=10.0, run_key="fp-2")
+        with pytest.raises(WireError, match="written by another run .'fp-1'."):
+            other.restore("step2")
+        other.close()
+    finally:
+        server.stop()
