@@ -11,8 +11,17 @@ at that state, ``aero_status`` and the oracle's ``diagnostics``), flushed and fs
 
 After a crash, ``run_coupled(..., resume=True)`` (``sixdof run CASE --resume RUN``) restores the
 oracle from its last checkpoint c, replays steps c+1 .. n_last against the log (the replayed
-states are compared with the logged ones; their largest difference is reported) and continues.
-At most the step in progress at the crash is lost. Settings are in ``RUN/run.json``.
+states are compared with the logged ones: a difference above
+:data:`~sixdof_jax.cfd.runlog_files.REPLAY_RTOL` of the state's scale stops the resume with
+:class:`~sixdof_jax.cfd.runlog_files.ReplayMismatch`, nothing written) and continues. At most
+the step in progress at the crash is lost. Settings and the run's fingerprint (the model, x0,
+the integration settings, the coupling and the oracle's identity:
+:mod:`sixdof_jax.cfd.runlog_files`) are in ``RUN/run.json``; a resume of another run is
+refused, naming the part that differs. A resume of a log that holds no step starts from step 0.
+
+Every file is written durably (:mod:`sixdof_jax._durable`): ``run.json`` atomically, the logs by
+fsync'd appends; a resume cuts a torn last line (saying so on stderr) and refuses a log damaged
+before its end (naming the file and line).
 
 With ``coupling=`` (and/or ``history=``) the chunks are the coupled driver's
 (:func:`sixdof_jax.cfd.coupled.advance`: substeps, jets, the startup history) instead of
@@ -30,7 +39,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
+import sys
 from pathlib import Path
 from typing import NamedTuple
 
@@ -38,20 +47,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax._durable import append_lines as _append
+from sixdof_jax._durable import atomic_write
 from sixdof_jax.aero.base import STATUS_FAILED
 from sixdof_jax.aero.callback import OracleError, callbacks, clear_oracle_errors, oracle_errors
+from sixdof_jax.cfd.runlog_files import (CARRIES_FILE, CHECKPOINTS_FILE, LEAVES, REPLAY_RTOL,
+                                         RUN_FILE, STEPS_FILE, LogCorrupt, ReplayMismatch,
+                                         carry_from_json, carry_to_json, check_replay,
+                                         check_resume, coupled_settings, load_run_json,
+                                         read_carries, read_checkpoints, read_log, read_steps,
+                                         row_json, run_fingerprint, state_of)
 from sixdof_jax.core.events import COMPLETED, EVENTS, FINAL_TIME, GROUND_IMPACT, ORACLE_FAILED
 from sixdof_jax.core.integrate import Trajectory, propagate
 from sixdof_jax.core.state import State
 
 __all__ = ["CoupledResult", "run_coupled", "read_log", "carry_to_json", "carry_from_json",
-           "RUN_FILE", "STEPS_FILE", "CHECKPOINTS_FILE", "CARRIES_FILE"]
-
-RUN_FILE, STEPS_FILE, CHECKPOINTS_FILE = "run.json", "steps.jsonl", "checkpoints.jsonl"
-CARRIES_FILE = "carries.jsonl"
-_LEAVES = ("r_I", "v_B", "att", "omega_B")
-_SETTINGS = ("dt", "n_steps", "chunk_steps", "checkpoint_every", "t0", "scheme", "t_final",
-             "stop_alt_m", "coupled")
+           "RUN_FILE", "STEPS_FILE", "CHECKPOINTS_FILE", "CARRIES_FILE", "REPLAY_RTOL",
+           "ReplayMismatch", "LogCorrupt"]
 
 
 class CoupledResult(NamedTuple):
@@ -82,67 +94,8 @@ def _oracle_of(model):
     return cbs[0].oracle
 
 
-def _row(step, t, x, C, status, diag, forced=None) -> str:
-    row = {"step": int(step), "t": float(t)}
-    if forced is not None:
-        row["forced"] = bool(forced)
-    row.update({k: np.asarray(getattr(x, k), float).tolist() for k in _LEAVES})
-    row["C"] = [None if not math.isfinite(c) else c for c in np.asarray(C, float).tolist()]
-    row["aero_status"] = int(status)
-    row["diagnostics"] = diag or {}
-    return json.dumps(row, separators=(",", ":"))
-
-
-def _append(path: Path, lines: list[str]) -> None:
-    if not lines:
-        return
-    with open(path, "a") as fh:
-        fh.write("".join(line + "\n" for line in lines))
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _log_diff(x, row) -> float:
-    """Largest absolute difference between a replayed state and its logged row."""
-    return max(float(np.max(np.abs(np.asarray(getattr(x, f)) - np.asarray(row[f]))))
-               for f in _LEAVES)
-
-
-def _read_jsonl(path: Path, *, repair=False) -> list[dict]:
-    """The complete lines of a JSON-lines file; a torn last line (a crash mid-write) is dropped
-    (and cut from the file with ``repair``)."""
-    if not path.exists():
-        return []
-    data = path.read_bytes()
-    rows, good_end, pos = [], 0, 0
-    for line in data.split(b"\n")[:-1]:
-        pos += len(line) + 1
-        try:
-            rows.append(json.loads(line))
-        except ValueError:
-            break
-        good_end = pos
-    if repair and good_end != len(data):
-        with open(path, "r+b") as fh:
-            fh.truncate(good_end)
-    return rows
-
-
-def read_log(run_dir) -> list[dict]:
-    """The accepted steps of a coupled run's log, in step order (``RUN/steps.jsonl``; of two
-    lines for one step, written before and after a resume, the later one)."""
-    rows = {}
-    for r in _read_jsonl(Path(run_dir) / STEPS_FILE):
-        rows[r["step"]] = r
-    return [rows[k] for k in sorted(rows)]
-
-
-def _state(row) -> State:
-    return State(**{k: jnp.asarray(row[k], dtype=float) for k in _LEAVES})
-
-
 def _trajectory(rows, status, t_event, x_event=None) -> Trajectory:
-    x = State(**{k: jnp.asarray([r[k] for r in rows], dtype=float) for k in _LEAVES})
+    x = State(**{k: jnp.asarray([r[k] for r in rows], dtype=float) for k in LEAVES})
     C = jnp.asarray([[math.nan if c is None else c for c in r["C"]] for r in rows], dtype=float)
     st = jnp.asarray([r["aero_status"] for r in rows], dtype=jnp.int32)
     t = jnp.asarray([r["t"] for r in rows], dtype=float)
@@ -152,61 +105,6 @@ def _trajectory(rows, status, t_event, x_event=None) -> Trajectory:
                       t_end=t[-1], x_end=jax.tree.map(lambda a: a[-1], x),
                       n_steps=jnp.int32(rows[-1]["step"]), n_out_of_range=jnp.int32(n_oor),
                       x_event=jax.tree.map(lambda a: a[-1], x) if x_event is None else x_event)
-
-
-def carry_to_json(carry) -> dict:
-    """The coupled driver's carry as JSON-ready data: ``{leaf path: {shape, dtype, data}}``
-    (floats written by ``repr``, so they read back exactly)."""
-    out = {}
-    for path, v in jax.tree_util.tree_flatten_with_path(carry)[0]:
-        a = np.asarray(v)
-        out[jax.tree_util.keystr(path)] = {"shape": list(a.shape), "dtype": str(a.dtype),
-                                           "data": a.ravel().tolist()}
-    return out
-
-
-def carry_from_json(obj: dict, template):
-    """The carry written by :func:`carry_to_json`, in the structure of ``template`` (a carry of
-    the same run). Raises ValueError when the leaves do not match (another run's carry)."""
-    paths, treedef = jax.tree_util.tree_flatten_with_path(template)
-    names = [jax.tree_util.keystr(p) for p, _ in paths]
-    if sorted(names) != sorted(obj):
-        raise ValueError(f"the saved carry does not fit this run: leaves {sorted(obj)}, "
-                         f"expected {sorted(names)}")
-    leaves = []
-    for name, (_, ref) in zip(names, paths):
-        rec = obj[name]
-        a = np.asarray(rec["data"], dtype=rec["dtype"]).reshape(rec["shape"])
-        if a.shape != np.shape(ref):
-            raise ValueError(f"the saved carry's {name} has shape {a.shape}, this run's "
-                             f"{np.shape(ref)}")
-        leaves.append(jnp.asarray(a))
-    return jax.tree_util.tree_unflatten(treedef, leaves)
-
-
-def _coupled_settings(coupling, history, x0) -> dict:
-    """What a coupled run's resume must agree on (beyond the step settings)."""
-    import hashlib
-
-    n_hist = 0 if history is None else int(history.r_I.shape[0])
-    h = hashlib.sha256()
-    for a in jax.tree.leaves(history) if history is not None else []:
-        h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
-    cp = coupling
-    return {"k": cp.k, "order": cp.order, "freeze": cp.freeze,
-            "n_jets": 0 if cp.jets is None else int(cp.jets.n), "n_hist": n_hist,
-            "history_sha256": h.hexdigest() if n_hist else None,
-            "x0": {k: np.asarray(getattr(x0, k), float).tolist() for k in _LEAVES}}
-
-
-def _differs(key, was, now) -> str:
-    if key == "coupled" and (was is None or now is None):
-        return ("the logged run was a coupled-driver run (coupling=/history=), this one is not"
-                if now is None else "the logged run was not a coupled-driver run, this one is")
-    if isinstance(was, dict) and isinstance(now, dict):
-        sub = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
-        return f"{key}: {', '.join(sub)} differ"
-    return f"{key} was {was!r}, now {now!r}"
 
 
 def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_steps: int = 50,
@@ -219,7 +117,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         model: a Model whose aero holds one :class:`~sixdof_jax.aero.callback.Callback` around
             an oracle with ``step_offset`` (a :class:`~sixdof_jax.aero.remote.RemoteOracle`)
             and, for checkpoints, ``checkpoint(tag)``/``restore(tag)``.
-        x0: the initial state (ignored on resume: the log's state is used).
+        x0: the initial state (on resume the same as the logged run's: it is fingerprinted).
         run_dir: the run's directory (created; on resume, the interrupted run's directory).
         dt, n_steps, t0, scheme, t_final, stop_alt_m: as for ``propagate`` (whole run).
         chunk_steps: steps per ``propagate`` call (one compilation for all full chunks).
@@ -241,8 +139,10 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         A :class:`CoupledResult`.
 
     Raises:
-        ValueError: bad settings, or (resume) settings that differ from ``RUN/run.json`` or no
-            log to resume.
+        ValueError: bad settings, or (resume) settings or a fingerprint that differ from
+            ``RUN/run.json``, no readable ``run.json``, a damaged log (``LogCorrupt``), a replay
+            that does not reproduce the log (``ReplayMismatch``).
+        OSError: the log cannot be written.
     """
     run_dir = Path(run_dir)
     checkpoint_every = chunk_steps if checkpoint_every is None else int(checkpoint_every)
@@ -267,55 +167,39 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
     settings = dict(dt=float(dt), n_steps=int(n_steps), chunk_steps=int(chunk_steps),
                     checkpoint_every=checkpoint_every, t0=float(t0), scheme=scheme,
                     t_final=t_final, stop_alt_m=stop_alt_m,
-                    coupled=_coupled_settings(coupling, history, x0) if coupled else None)
-    steps_path, ck_path = run_dir / STEPS_FILE, run_dir / CHECKPOINTS_FILE
-    logged: list[dict] = []
-    resumed_from = None
+                    coupled=coupled_settings(coupling, history, x0) if coupled else None,
+                    fingerprint=run_fingerprint(model, oracle, x0, dt=dt, n_steps=n_steps,
+                                                t0=t0, scheme=scheme, t_final=t_final,
+                                                stop_alt_m=stop_alt_m, coupling=coupling,
+                                                history=history))
+    # checkpoint tags carry the run's fingerprint: two runs on one server never share a tag
+    run_key = settings["fingerprint"]["sha256"][:16]
+    logged, resumed_from = ([], None)
     if resume:
-        try:
-            saved = json.loads((run_dir / RUN_FILE).read_text())
-        except (OSError, ValueError) as e:
-            raise ValueError(f"cannot resume from {str(run_dir)!r}: no readable {RUN_FILE} "
-                             f"({e})") from None
-        diff = {k: (saved.get(k), settings[k]) for k in _SETTINGS if saved.get(k) != settings[k]}
-        if diff:
-            raise ValueError(f"cannot resume {str(run_dir)!r} with other settings: "
-                             + ", ".join(_differs(k, a, b) for k, (a, b) in diff.items()))
-        _read_jsonl(steps_path, repair=True)  # cut a torn last line
-        logged = read_log(run_dir)
-        if not logged:
-            raise ValueError(f"cannot resume from {str(run_dir)!r}: {STEPS_FILE} holds no step")
-        # a coupled log's rows are requests: a checkpoint at k follows row k - 1
-        last = logged[-1]["step"] + (1 if coupled else 0)
-        cks = [c for c in _read_jsonl(ck_path, repair=True) if c["step"] <= last]
-        if cks and can_checkpoint:
-            resumed_from = cks[-1]["step"]
-            oracle.restore(cks[-1]["tag"])
-        else:
-            resumed_from = 0  # no checkpoint: the oracle starts afresh from step 0
-        if not coupled:
-            start = logged[resumed_from]
-            assert start["step"] == resumed_from
-            x, t, k = _state(start), float(start["t"]), resumed_from
+        logged, resumed_from = _open_resume(run_dir, settings, coupled, can_checkpoint, oracle,
+                                            run_key)
     else:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        for p in (steps_path, ck_path, run_dir / CARRIES_FILE):
-            if p.exists():
-                raise ValueError(f"{str(p)!r} exists: resume that run or use a new directory")
-        (run_dir / RUN_FILE).write_text(json.dumps(settings, indent=1))
-        x, t, k = x0, float(t0), 0
-    n_logged = logged[-1]["step"] if logged else -1
-    # steps already checkpointed: a crash between logging a chunk and checkpointing it leaves
-    # a logged step without a checkpoint, which the replay must still take
-    ck_steps = {c["step"] for c in _read_jsonl(ck_path)}
-    replay_diff, n_replayed = None, 0
-    ck_error = None
+        _open_fresh(run_dir, settings)
+        _bind(oracle, run_key)
     if coupled:
         return _driver(model, oracle, x0, run_dir, dt=dt, n_steps=n_steps,
                        chunk_steps=chunk_steps, checkpoint_every=checkpoint_every, t0=t0,
                        coupling=coupling, history=history, resumed_from=resumed_from,
                        logged=logged, can_checkpoint=can_checkpoint, on_chunk=on_chunk,
-                       server=server)
+                       server=server, run_key=run_key)
+    steps_path, ck_path = run_dir / STEPS_FILE, run_dir / CHECKPOINTS_FILE
+    if resumed_from:
+        start = logged[resumed_from]
+        assert start["step"] == resumed_from
+        x, t, k = state_of(start), float(start["t"]), resumed_from
+    else:  # a fresh run, or a resume of a log without a usable checkpoint: from step 0
+        x, t, k = x0, float(t0), 0
+    n_logged = logged[-1]["step"] if logged else -1
+    # steps already checkpointed: a crash between logging a chunk and checkpointing it leaves
+    # a logged step without a checkpoint, which the replay must still take
+    ck_steps = {c["step"] for c in read_checkpoints(run_dir)}
+    replay_diff, n_replayed = None, 0
+    ck_error = None
     status, t_event, x_event = COMPLETED, t, None
     while k < n_steps:
         n = min(chunk_steps, n_steps - k)
@@ -332,7 +216,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
             step = k + i
             if step <= n_logged:  # replayed: compare with the log instead of writing it again
                 ref = logged[step]
-                d = _log_diff(xi, ref)
+                d = check_replay(run_dir, step, xi, tr.t[i], ref)
                 replay_diff = d if replay_diff is None else max(replay_diff, d)
                 n_replayed += 1
                 if ref["aero_status"] != STATUS_FAILED:
@@ -341,8 +225,8 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
                 # for the same step supersedes the earlier one (read_log keeps the last)
             # the chunk's last state: its coefficients are the final call's (``C[-1]``)
             j = n if i == n_acc else i
-            lines.append(_row(step, tr.t[i], xi, tr.C[j], tr.aero_status[j],
-                              diags.get(step, {})))
+            lines.append(row_json(step, tr.t[i], xi, tr.C[j], tr.aero_status[j],
+                                  diags.get(step, {})))
         _append(steps_path, lines)
         k, x, t = k + n_acc, tr.x_end, float(tr.t_end)
         status, t_event, x_event = int(tr.status), float(tr.t_event), tr.x_event
@@ -351,7 +235,7 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         if status not in (COMPLETED,) or n_acc < n:
             break
         if can_checkpoint and k % checkpoint_every == 0 and k not in ck_steps:
-            tag = f"step{k:09d}"
+            tag = f"{run_key}-step{k:09d}"
             try:
                 oracle.checkpoint(tag)
             except Exception as e:  # noqa: BLE001 - the server died between two chunks
@@ -370,6 +254,65 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
     return CoupledResult(trajectory=traj, event=EVENTS[status],
                          errors=errors, resumed_from=resumed_from, replay_max_diff=replay_diff,
                          n_replayed=n_replayed, server_report=report)
+
+
+def _bind(oracle, run_key) -> None:
+    """Tell the oracle the run it serves (after the checks: binding may reconnect)."""
+    if callable(getattr(oracle, "bind_run", None)):  # the server keeps checkpoints per run
+        oracle.bind_run(run_key)
+
+
+def _open_fresh(run_dir: Path, settings: dict) -> None:
+    """Create the run's directory and ``run.json``; refuse one that holds a run already."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for name in (RUN_FILE, STEPS_FILE, CHECKPOINTS_FILE, CARRIES_FILE):
+        if (run_dir / name).exists():
+            raise ValueError(f"{str(run_dir / name)!r} exists: resume that run or use a new "
+                             f"directory")
+    atomic_write(run_dir / RUN_FILE, json.dumps(settings, indent=1))
+
+
+def _open_resume(run_dir: Path, settings, coupled, can_checkpoint, oracle, run_key):
+    """Check a resume against ``run.json``, repair the logs' torn last lines, restore the
+    oracle's checkpoint; returns ``(logged rows, resumed_from)``.
+
+    An empty log (a crash before the first chunk was written) resumes from step 0. So does an
+    unreadable ``run.json`` beside an empty log (nothing is lost; a new one is written); beside
+    a log with steps it is an error.
+    """
+    saved, why = load_run_json(run_dir)
+    if saved is None:
+        if not (run_dir / RUN_FILE).exists() or read_steps(run_dir):
+            raise ValueError(f"cannot resume from {str(run_dir)!r}: no readable {RUN_FILE} "
+                             f"({why})")
+        print(f"sixdof: warning: {run_dir / RUN_FILE} is unreadable ({why}) and the log holds "
+              f"no step: the run starts from step 0", file=sys.stderr)
+        for name in (STEPS_FILE, CHECKPOINTS_FILE, CARRIES_FILE):
+            if (run_dir / name).exists():
+                (run_dir / name).unlink()
+        atomic_write(run_dir / RUN_FILE, json.dumps(settings, indent=1))
+        _bind(oracle, run_key)
+        return [], 0
+    check_resume(run_dir, saved, settings)
+    _bind(oracle, run_key)
+    read_steps(run_dir, repair=True)  # cut a torn last line (saying so)
+    logged = read_log(run_dir)
+    cks = read_checkpoints(run_dir, repair=True)
+    carries = read_carries(run_dir, repair=True) if coupled else None
+    if not logged:
+        return [], 0
+    steps = [r["step"] for r in logged]
+    if steps != list(range(len(steps))):
+        raise LogCorrupt(f"cannot resume from {str(run_dir)!r}: {STEPS_FILE} does not hold "
+                         f"steps 0..{steps[-1]} each once (missing "
+                         f"{sorted(set(range(steps[-1] + 1)) - set(steps))[:5]})")
+    # a coupled log's rows are requests: a checkpoint at k follows row k - 1
+    last = steps[-1] + (1 if coupled else 0)
+    usable = [c for c in cks if c["step"] <= last and (carries is None or c["step"] in carries)]
+    if usable and can_checkpoint:
+        oracle.restore(usable[-1]["tag"])
+        return logged, int(usable[-1]["step"])
+    return logged, 0  # no checkpoint: the oracle starts afresh from step 0
 
 
 def _errors_and_report(model, status, ck_error, server):
@@ -393,7 +336,7 @@ def _errors_and_report(model, status, ck_error, server):
 
 
 def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_every, t0,
-            coupling, history, resumed_from, logged, can_checkpoint, on_chunk, server):
+            coupling, history, resumed_from, logged, can_checkpoint, on_chunk, server, run_key):
     """The chunk loop of :func:`run_coupled` with the coupled driver (module docstring)."""
     from sixdof_jax.cfd import coupled as _cd
 
@@ -401,15 +344,13 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
     ck_path = run_dir / CHECKPOINTS_FILE
     cp, carry = _cd.start(model, x0, dt=dt, t0=t0, coupling=coupling, history=history)
     n_total = (0 if history is None else int(history.r_I.shape[0])) + n_steps
-    if resumed_from is None:
+    saved = read_carries(run_dir) if resumed_from is not None else {}
+    if 0 not in saved:  # the carry at step 0 is the start's (a resume from 0 uses it too)
         _append(carries_path, [json.dumps({"step": 0, "carry": carry_to_json(carry)})])
-    else:
-        saved = {c["step"]: c["carry"] for c in _read_jsonl(carries_path, repair=True)}
-        if resumed_from not in saved:
-            raise ValueError(f"cannot resume from {str(run_dir)!r}: {CARRIES_FILE} has no "
-                             f"carry for step {resumed_from}")
+        saved[0] = None
+    if resumed_from:
         carry = carry_from_json(saved[resumed_from], carry)
-    ck_steps = {c["step"] for c in _read_jsonl(ck_path)}
+    ck_steps = {c["step"] for c in read_checkpoints(run_dir)}
     n_logged = logged[-1]["step"] if logged else -1
     replay_diff, n_replayed, ck_error = None, 0, None
     oracle.step_offset = 0  # the driver sends the global request index itself
@@ -426,13 +367,13 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
             xi, step = jax.tree.map(lambda a: a[i], tr.x), k + i
             if step <= n_logged:  # replayed: compare with the log instead of writing it again
                 ref = logged[step]
-                d = _log_diff(xi, ref)
+                d = check_replay(run_dir, step, xi, tr.t[i], ref)
                 replay_diff = d if replay_diff is None else max(replay_diff, d)
                 n_replayed += 1
                 if ref["aero_status"] != STATUS_FAILED:
                     continue
-            lines.append(_row(step, tr.t[i], xi, tr.C[i], tr.aero_status[i], diags.get(step, {}),
-                              forced=tr.forced[i]))
+            lines.append(row_json(step, tr.t[i], xi, tr.C[i], tr.aero_status[i],
+                                  diags.get(step, {}), forced=tr.forced[i]))
         _append(steps_path, lines)
         k = int(carry.n)
         if on_chunk is not None:
@@ -440,7 +381,7 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
         if bool(carry.done):
             break
         if can_checkpoint and k % checkpoint_every == 0 and k not in ck_steps:
-            tag = f"step{k:09d}"
+            tag = f"{run_key}-step{k:09d}"
             try:
                 oracle.checkpoint(tag)
             except Exception as e:  # noqa: BLE001 - the server died between two chunks
@@ -448,13 +389,15 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
                                        f"checkpoint failed: {e}")
                 break
             # the carry before the checkpoint record: a recorded checkpoint always has one
-            _append(carries_path, [json.dumps({"step": k, "carry": carry_to_json(carry)})])
+            if k not in saved:
+                _append(carries_path, [json.dumps({"step": k, "carry": carry_to_json(carry)})])
+                saved[k] = None
             _append(ck_path, [json.dumps({"step": k, "tag": tag, "t": float(carry.t)})])
             ck_steps.add(k)
     status = ORACLE_FAILED if ck_error is not None else int(carry.status)
     errors, report = _errors_and_report(model, status, ck_error, server)
     rows = read_log(run_dir)
-    x = State(**{f: jnp.asarray([r[f] for r in rows], dtype=float) for f in _LEAVES})
+    x = State(**{f: jnp.asarray([r[f] for r in rows], dtype=float) for f in LEAVES})
     st = jnp.asarray([r["aero_status"] for r in rows], dtype=jnp.int32)
     C = jnp.asarray([[math.nan if c is None else c for c in r["C"]] for r in rows], dtype=float)
     t_end = jnp.asarray(carry.t, float)

@@ -2,6 +2,8 @@
 
 A case with ``[coupling]``/``[startup]`` runs the coupled driver (substeps, jets, the startup
 history) against the server; other cases the plain propagator (sixdof_jax/cfd/runlog.py).
+A resume of another run (its fingerprint in ``run.json``), a replay that does not reproduce
+the log, or a damaged log is a one-line error and exit status 1, with the log left as it was.
 """
 
 from __future__ import annotations
@@ -43,8 +45,11 @@ def run_remote(case, args):
         res = run_coupled(model, case.x0, run_dir, dt=case.dt, n_steps=case.n_steps,
                           chunk_steps=args.chunk_steps, checkpoint_every=args.checkpoint_every,
                           t0=case.t0, resume=args.resume is not None, **kw)
-    except (ValueError, ServerGone, WireError) as e:
+    except (ValueError, ServerGone, WireError) as e:  # a refused resume names what differs
         _err(str(e))
+        return 1
+    except OSError as e:
+        _err(f"cannot write the coupled log in {str(run_dir)!r}: {e}")
         return 1
     finally:
         oracle.close()
