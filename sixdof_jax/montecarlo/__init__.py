@@ -8,6 +8,7 @@
 Built on :mod:`sixdof_jax.batch` (:func:`~sixdof_jax.batch.propagate_batch` and the
 dispersions, :mod:`sixdof_jax.batch.dispersions`), which knows nothing of it. The modules:
 :mod:`~sixdof_jax.montecarlo.runner` (the run: chunks to disk, resume, the files),
+:mod:`~sixdof_jax.montecarlo.manifest` (the manifest, its fingerprint, the chunk files),
 :mod:`~sixdof_jax.montecarlo.chunks` (one chunk), :mod:`~sixdof_jax.montecarlo.outcomes`
 (per-sample outcomes and statistics), :mod:`~sixdof_jax.montecarlo.plots` and
 :mod:`~sixdof_jax.montecarlo.dask_runner` (chunks on a Dask cluster). ``docs/montecarlo.md``

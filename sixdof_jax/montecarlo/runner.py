@@ -10,11 +10,18 @@ budget, :func:`~sixdof_jax.montecarlo.chunks.chunk_size`); a chunk is one call o
 program (:mod:`sixdof_jax.montecarlo.chunks`), compiled once per run.
 
 On disk (``out_dir``): ``manifest.json`` (case, seed, sample count, chunk size, the
-dispersions, the chunks done), ``chunks/chunk_NNNNN.npz`` (one per chunk, written when it
-finishes, by ``numpy.savez``: arrays only, read back with ``allow_pickle=False``), and at the
-end ``samples.csv`` (inputs and outcomes per sample), ``statistics.json`` and, with
-``plots=True``, ``footprint.png`` and ``histograms.png``. An interrupted run keeps its finished
-chunks; ``resume=True`` runs only the missing ones (the settings must match the manifest).
+dispersions, the run's fingerprint, the chunks done), ``chunks/chunk_NNNNN.npz`` (one per
+chunk, written when it finishes, by ``numpy.savez``: arrays only, read back with
+``allow_pickle=False``; each holds the run's fingerprint and its sample range), and at the end
+``samples.csv`` (inputs and outcomes per sample), ``statistics.json`` and, with ``plots=True``,
+``footprint.png`` and ``histograms.png``. Every file is replaced atomically and fsync'd (file,
+then directory: :mod:`sixdof_jax._durable`).
+
+An interrupted run keeps its finished chunks; ``resume=True`` runs only the missing ones. The
+settings and the fingerprint (:mod:`sixdof_jax.montecarlo.manifest`: the case's model, initial
+state and integration settings, the dispersions, seed, sample count and chunk size) must match
+the manifest, else the resume is refused naming what differs. A chunk file that cannot be read,
+or holds another run's fingerprint or other samples, is recomputed (said on stderr).
 
 With ``scheduler="tcp://host:port"`` the chunks go to the workers of a Dask distributed
 cluster (:mod:`sixdof_jax.montecarlo.dask_runner`); the results are those of the local run.
@@ -23,23 +30,25 @@ cluster (:mod:`sixdof_jax.montecarlo.dask_runner`); the results are those of the
 from __future__ import annotations
 
 import csv
+import io
 import json
-import os
 from pathlib import Path
 from typing import NamedTuple
 
 import jax
 import numpy as np
 
+from sixdof_jax._durable import atomic_write
 from sixdof_jax.batch import dispersions as disp_mod
 from sixdof_jax.montecarlo import plots as mc_plots  # `plots` is run's flag
-from sixdof_jax.montecarlo.chunks import chunk_size, run_chunk, spec_json
+from sixdof_jax.montecarlo.chunks import chunk_size, run_chunk
 from sixdof_jax.montecarlo.dask_runner import run_chunks_dask
+from sixdof_jax.montecarlo.manifest import (MANIFEST_VERSION, ChunkUnreadable, check_resume,
+                                            load_chunk, load_valid_chunk, make_manifest,
+                                            read_manifest, save_chunk)
 from sixdof_jax.montecarlo.outcomes import PROBABILITIES, statistics
 
-__all__ = ["run", "load_chunk", "MCResult", "MANIFEST_VERSION"]
-
-MANIFEST_VERSION = 1
+__all__ = ["run", "load_chunk", "MCResult", "MANIFEST_VERSION", "ChunkUnreadable"]
 
 
 class MCResult(NamedTuple):
@@ -50,57 +59,16 @@ class MCResult(NamedTuple):
     files: list
 
 
-# ---------------------------------------------------------------------------------------------
-# files
-
-
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
-def _save_chunk(path: Path, row: dict) -> None:
-    names = list(row)
-
-    def w(p):
-        with open(p, "wb") as fh:
-            np.savez(fh, __columns__=np.array(names),
-                     **{f"c{i:04d}": np.asarray(row[k]) for i, k in enumerate(names)})
-    _atomic_write(path, w)
-
-
-def load_chunk(path) -> dict[str, np.ndarray]:
-    """A chunk file back as ``{column: array}`` (``allow_pickle=False``: arrays only)."""
-    with np.load(path, allow_pickle=False) as z:
-        return {str(n): z[f"c{i:04d}"] for i, n in enumerate(z["__columns__"])}
-
-
-def _write_csv(path: Path, table: dict) -> None:
+def _csv_text(table: dict) -> str:
     cols = list(table)
-
-    def w(p):
-        with open(p, "w", newline="") as fh:
-            wr = csv.writer(fh)
-            wr.writerow(cols)
-            n = len(table[cols[0]])
-            for i in range(n):
-                wr.writerow([int(table[c][i]) if c in ("sample", "status", "bad", "n_steps",
-                                                        "n_out_of_range")
-                             else repr(float(table[c][i])) for c in cols])
-    _atomic_write(path, w)
-
-
-def _manifest(case, dispersions, seed, n_samples, chunk, chunks_done, probabilities):
-    return {"version": MANIFEST_VERSION, "case": case.name, "case_file": case.path,
-            "seed": int(seed), "n_samples": int(n_samples), "chunk": int(chunk),
-            "dispersions": spec_json(dispersions), "probabilities": list(probabilities),
-            "chunks_done": sorted(chunks_done)}
-
-
-def _same_settings(old: dict, new: dict) -> list[str]:
-    keys = ("version", "case", "seed", "n_samples", "chunk", "dispersions")
-    return [k for k in keys if old.get(k) != new.get(k)]
+    buf = io.StringIO(newline="")
+    wr = csv.writer(buf)
+    wr.writerow(cols)
+    for i in range(len(table[cols[0]])):
+        wr.writerow([int(table[c][i]) if c in ("sample", "status", "bad", "n_steps",
+                                                "n_out_of_range")
+                     else repr(float(table[c][i])) for c in cols])
+    return buf.getvalue()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -133,7 +101,8 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
 
     Raises:
         ValueError: bad sample count, chunk, a dispersion the case does not have, or
-            ``resume`` with settings that differ from the manifest (naming them).
+            ``resume`` with settings or a case that differ from the manifest (naming them),
+            or an unreadable manifest.
     """
     if not (isinstance(n_samples, (int, np.integer)) and n_samples > 0):
         raise ValueError(f"n_samples must be a positive int, got {n_samples!r}")
@@ -149,24 +118,27 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
     bounds = [(s, min(s + chunk, n_samples)) for s in range(0, n_samples, chunk)]
     out = Path(out_dir) if out_dir is not None else None
     done: dict[int, dict] = {}
-    manifest = _manifest(case, dispersions, seed, n_samples, chunk, [], probabilities)
+    manifest = make_manifest(case, dispersions, seed, n_samples, chunk, [], probabilities)
+    key = manifest["fingerprint"]["sha256"]
     if out is not None:
         (out / "chunks").mkdir(parents=True, exist_ok=True)
         mpath = out / "manifest.json"
         if mpath.exists():
-            old = json.loads(mpath.read_text())
             if not resume:
                 raise ValueError(f"{out} already holds a Monte Carlo run (manifest.json): use "
                                  f"resume=True (--resume) to finish it, or another directory")
-            diff = _same_settings(old, manifest)
-            if diff:
-                raise ValueError(f"resume: the settings differ from {mpath} in "
-                                 f"{', '.join(diff)}; rerun with the same ones")
-            for k in old.get("chunks_done", []):
+            old = read_manifest(mpath)
+            if old is not None:
+                check_resume(mpath, old, manifest)
+            # every chunk file present is a candidate (one written just before a crash may
+            # miss from chunks_done); each is checked against the fingerprint and its samples
+            for k, (s, e) in enumerate(bounds):
                 f = out / "chunks" / f"chunk_{k:05d}.npz"
                 if f.exists():
-                    done[k] = load_chunk(f)
-        _atomic_write(mpath, lambda p: p.write_text(json.dumps(manifest, indent=1)))
+                    row = load_valid_chunk(f, key, s, e, foreign_ok=old is not None)
+                    if row is not None:
+                        done[k] = row
+        atomic_write(mpath, json.dumps({**manifest, "chunks_done": sorted(done)}, indent=1))
 
     todo = [k for k in range(len(bounds)) if k not in done]
     bar = None
@@ -179,10 +151,9 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
     def finished(k, row):
         done[k] = row
         if out is not None:
-            _save_chunk(out / "chunks" / f"chunk_{k:05d}.npz", row)
+            save_chunk(out / "chunks" / f"chunk_{k:05d}.npz", row, key)
             manifest["chunks_done"] = sorted(done)
-            _atomic_write(out / "manifest.json",
-                          lambda p: p.write_text(json.dumps(manifest, indent=1)))
+            atomic_write(out / "manifest.json", json.dumps(manifest, indent=1))
         if bar is not None:
             bar.update(len(row["sample"]))
 
@@ -203,9 +174,8 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
     stats = statistics(table, probabilities=probabilities)
     files = []
     if out is not None:
-        _write_csv(out / "samples.csv", table)
-        _atomic_write(out / "statistics.json",
-                      lambda p: p.write_text(json.dumps(stats, indent=1)))
+        atomic_write(out / "samples.csv", _csv_text(table))
+        atomic_write(out / "statistics.json", json.dumps(stats, indent=1))
         files += [out / "manifest.json", out / "samples.csv", out / "statistics.json"]
         if plots:
             files += [mc_plots.footprint(table, stats, out / "footprint.png", title=case.name),
