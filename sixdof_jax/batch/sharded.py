@@ -29,6 +29,7 @@ from sixdof_jax.aero.callback import clear_oracle_errors
 from sixdof_jax.core.events import any_ground_impact
 from sixdof_jax.core.impact import refine_impact
 from sixdof_jax.core.integrate import Settings, Trajectory, check_settings, finish, run
+from sixdof_jax.core.memory import check_saved_size, sample_bytes
 from sixdof_jax.env.planet import check_flat_rotation
 
 __all__ = ["propagate_batch"]
@@ -94,7 +95,10 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
 
     Raises:
         ValueError: when no leaf is batched, batch sizes disagree, an axis other than
-            ``None``/``0`` is given, or ``chunk_size`` is not a positive int.
+            ``None``/``0`` is given, ``chunk_size`` is not a positive int, or (a call on
+            values) the batch's saved samples would not fit in memory
+            (:mod:`sixdof_jax.core.memory`; ``chunk_size`` does not help there: the chunks
+            are joined into one result).
     """
     if chunk_size is not None and not (isinstance(chunk_size, (int, np.integer))
                                        and chunk_size > 0):
@@ -150,6 +154,11 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     # the ground crossings: refined by a second program, on values only for a chunk in which
     # a member hit the ground (statuses read back); traced, both run as one
     concrete = all_concrete((model, x0, dynamic))
+    if concrete:  # on values: refuse a batch whose samples cannot fit, before compiling
+        member = _unflatten_like(x0, [v[0] if a == 0 else v
+                                      for v, a in zip(jax.tree.leaves(x0), x_axes)])
+        check_saved_size(settings.n_steps, settings.save_every, sample_bytes(member),
+                         batch=B + n_pad)
     clear_oracle_errors(model.aero)  # this batch's failures go on its trajectory
 
     def part(m, x):

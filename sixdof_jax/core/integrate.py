@@ -33,6 +33,7 @@ from sixdof_jax.core.errors import PropagationError
 from sixdof_jax.core.events import (COMPLETED, FINAL_TIME, GROUND_IMPACT, NONFINITE,
                                     ORACLE_FAILED, Event)
 from sixdof_jax.core.impact import altitude, refine_impact
+from sixdof_jax.core.memory import check_saved_size, sample_bytes
 from sixdof_jax.core.progress import as_progress
 from sixdof_jax.core.rk4 import FREEZES, SCHEMES, batched_like, check_scheme, flat, step_flat, unflat
 from sixdof_jax.core.state import State
@@ -40,7 +41,7 @@ from sixdof_jax.env.planet import check_flat_rotation
 
 __all__ = ["Trajectory", "Settings", "RunState", "propagate", "prepare", "run", "settle",
            "finish",
-           "check_settings", "all_finite", "SCHEMES", "FREEZES"]
+           "check_settings", "all_finite", "SCHEMES", "FREEZES", "MAX_STEPS"]
 
 
 @pytree_dataclass
@@ -250,6 +251,10 @@ def run(model, x0: State, dt, t0, t_final, stop_alt_m, *, settings: Settings):
     return (traj, x_hit) if s.ground_stop and not s.refine else traj
 
 
+#: the most steps of one run: the step counter (``RunState.n``, the oracle's step) is int32
+MAX_STEPS = 2**31 - 1
+
+
 def check_settings(*, dt, n_steps, save_every=1, scheme="frozen", freeze="coefficients",
                    aero=None) -> None:
     """Validate :func:`propagate`'s settings (``dt`` only where it is concrete).
@@ -266,6 +271,9 @@ def check_settings(*, dt, n_steps, save_every=1, scheme="frozen", freeze="coeffi
         raise ValueError(f"save_every must be a positive int, got {save_every!r}")
     if n_steps % save_every:
         raise ValueError(f"n_steps={n_steps} is not a multiple of save_every={save_every}")
+    if n_steps > MAX_STEPS:
+        raise ValueError(f"n_steps={n_steps} is more than {MAX_STEPS}: the step counter is a "
+                         f"32-bit integer; run the steps in several calls")
     if is_concrete(dt) and not (np.all(np.isfinite(dt)) and np.all(np.asarray(dt) > 0)):
         raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
 
@@ -349,8 +357,9 @@ def propagate(
     Raises:
         RuntimeError: JAX's double precision is off.
         ValueError: for a non-positive or non-finite ``dt``, a bad ``scheme`` or ``freeze``,
-            ``n_steps`` not a positive multiple of ``save_every``, or a non-finite initial
-            state.
+            ``n_steps`` not a positive multiple of ``save_every`` or above :data:`MAX_STEPS`,
+            a non-finite initial state, or (a call on values) saved samples that would not
+            fit in memory (:mod:`sixdof_jax.core.memory`).
         PropagationError: with ``throw=True``, for a run that ended early.
     """
     args, settings = prepare(model, x0, dt=dt, n_steps=n_steps, save_every=save_every, t0=t0,
@@ -383,6 +392,8 @@ def prepare(model, x0: State, *, dt, n_steps: int, save_every: int = 1, t0=0.0,
                    aero=model.aero)
     check_flat_rotation(model.planet)
     _check_x0(x0)
+    if all_concrete((model, x0, dt)):  # on values: refuse a run whose samples cannot fit
+        check_saved_size(n_steps, save_every, sample_bytes(x0))
     settings = Settings(n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
                         freeze=freeze, ground_stop=stop_alt_m is not None,
                         has_t_final=t_final is not None, progress=as_progress(progress))
