@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -93,7 +94,7 @@ def main(args) -> int:
         return 1
 
     f = summ["final"]
-    speed = (f["v_N_m_s"] ** 2 + f["v_E_m_s"] ** 2 + f["v_D_m_s"] ** 2) ** 0.5
+    speed = math.hypot(f["v_N_m_s"], f["v_E_m_s"], f["v_D_m_s"])  # no overflow: inf at worst
     print(f"case {case.name}" + (f": {case.description}" if case.description else ""))
     print(f"  event {summ['event']} at t = {summ['t_event_s']:.6g} s after {summ['n_steps']} "
           f"steps of {case.dt:g} s ({case.scheme} RK4), {summ['n_samples']} samples, "

@@ -18,12 +18,11 @@ first station; the step is ``[fit] dt_s``) and may be left out.
 from __future__ import annotations
 
 import math
-import tomllib
 
 from sixdof_jax.estimate.fit import COVARIANCES, DEFAULT_SIGMA, LOSSES, FitSettings
 from sixdof_jax.estimate.parameters import INITIAL, INITIAL_UNITS, aero_parameters
 from sixdof_jax.estimate.rangedata import SIGMA_COLUMNS
-from sixdof_jax.io.case import Case, case_path, parse_case
+from sixdof_jax.io.case import Case, case_path, parse_case, read_toml
 from sixdof_jax.io.reader import CaseError, Table, hint, typename
 
 __all__ = ["load_fit_case", "parse_fit_case", "FIT_KEYS", "INITIAL_KEYS"]
@@ -41,11 +40,7 @@ def load_fit_case(path) -> tuple[Case, FitSettings]:
         CaseError: a bad case file or ``[fit]`` table, naming the ``[table] key``.
     """
     p = case_path(path)
-    try:
-        with open(p, "rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as e:
-        raise CaseError(f"{p.name}: not valid TOML: {e}") from None
+    data = read_toml(p, p.name)
     return parse_fit_case(data, name=p.stem, source=p.name, path=str(p))
 
 

@@ -94,6 +94,10 @@ def read_range_csv(path: str | Path, name: str | None = None) -> RangeData:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise RangeDataError(f"{p}: not UTF-8 text (byte offset {e.start}: "
+                             f"{e.object[e.start:e.start + 1]!r}); station data are a UTF-8 "
+                             f"CSV file (docs/reconstruct.md)") from None
     except OSError as e:
         raise RangeDataError(f"{p}: cannot read: {e}") from None
     return parse_range_csv(text, name=name or p.stem, source=str(p))
@@ -106,6 +110,13 @@ def parse_range_csv(text: str, *, name: str = "shot", source: str = "<data>") ->
     if not numbered:
         raise RangeDataError(f"{source}: no header line (want columns t_s, "
                              f"{', '.join(COLUMNS)})")
+    try:
+        return _parse(numbered, name, source)
+    except csv.Error as e:  # a NUL byte, an over-long field: not a CSV of numbers
+        raise RangeDataError(f"{source}: not a CSV file of numbers ({e})") from None
+
+
+def _parse(numbered, name, source) -> RangeData:
     reader = csv.reader([ln for _, ln in numbered])
     header = [h.strip() for h in next(reader)]
     accepted = ["t_s", *COLUMNS, *SIGMA_COLUMNS]

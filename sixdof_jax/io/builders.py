@@ -22,7 +22,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from sixdof_jax import aero as _aero
-from sixdof_jax.core.integrate import FREEZES, SCHEMES
+from sixdof_jax.core.integrate import FREEZES, MAX_STEPS, SCHEMES
 from sixdof_jax.core.state import State
 from sixdof_jax.env.kinematics import initial_state
 from sixdof_jax.core.vehicle import Vehicle, VehicleError
@@ -32,13 +32,18 @@ from sixdof_jax.env.planet import G0, Planet
 from sixdof_jax.io.reader import DEG, FT_M, SLUG_FT2, SLUG_KG, Table, f64, typename
 
 __all__ = ["register", "registered", "build", "vehicle", "aero", "integration", "initial",
-           "RATES", "OMEGA_FRAMES", "ATTITUDES"]
+           "RATES", "OMEGA_FRAMES", "ATTITUDES", "MAX_SPEED_M_S"]
 
 RATES = ("air", "inertial")
 OMEGA_FRAMES = ("inertial", "relative")
 ATTITUDES = ("quaternion", "euler")
 
 _WGS84 = Planet()  # the defaults of the WGS-84 planet (float fields)
+
+#: the largest initial Earth-relative speed a case may give [m/s]: above the fastest meteoroid
+#: entry (about 72 km/s) and far below where Newton's mechanics, which the EOM are, fails
+#: (v^2/c^2 = 1e-7 here)
+MAX_SPEED_M_S = 1.0e5
 
 
 class _Builder(NamedTuple):
@@ -347,8 +352,9 @@ def integration(t: Table) -> dict[str, Any]:
                                             "and n_steps")
     if t.has("n_steps"):
         n_steps = t.number("n_steps", integer=True)
-        if n_steps < 1:
-            raise t.error("n_steps", f"must be a positive integer, got {n_steps!r}")
+        if not 1 <= n_steps <= MAX_STEPS:
+            raise t.error("n_steps", f"must be an integer in [1, {MAX_STEPS}] (the step "
+                                     f"counter is 32-bit), got {n_steps!r}")
         if n_steps % save_every:
             raise t.error("n_steps", f"= {n_steps} is not a multiple of save_every = "
                                      f"{save_every}")
@@ -357,7 +363,12 @@ def integration(t: Table) -> dict[str, Any]:
         t_final = t.number("t_final_s")
         if not t_final > t0:
             raise t.error("t_final_s", f"must be > t0_s = {t0!r}, got {t_final!r}")
-        n = max(1, math.ceil((t_final - t0) / dt - 1e-9))
+        n = (t_final - t0) / dt
+        if not n <= MAX_STEPS:
+            raise t.error("t_final_s", f"(t_final_s - t0_s) / dt_s = {n:.6g} steps; at most "
+                                       f"{MAX_STEPS} (the step counter is 32-bit): raise "
+                                       f"dt_s or lower t_final_s")
+        n = max(1, math.ceil(n - 1e-9))
         n_steps = -(-n // save_every) * save_every
     scheme = t.string("scheme", default="frozen", choices=SCHEMES)
     attitude = t.string("attitude", default="quaternion", choices=ATTITUDES)
@@ -417,6 +428,11 @@ def initial(t: Table, planet: Planet, integ: dict, make_state=None) -> State:
         azi = t.number("azimuth_deg", default=0.0) * DEG
         v_NED = speed * np.array([math.cos(gam) * math.cos(azi),
                                   math.cos(gam) * math.sin(azi), -math.sin(gam)])
+    v = math.hypot(*(float(c) for c in v_NED))  # no overflow: 1e308 components give inf
+    if not v <= MAX_SPEED_M_S:
+        key = vk or sk
+        raise t.error(key, f"speed {v:.6g} m/s is more than {MAX_SPEED_M_S:g} m/s, the most "
+                           f"a case accepts (above the fastest meteoroid entry, about 72 km/s)")
 
     single = [k for k in ("roll_deg", "pitch_deg", "yaw_deg") if t.has(k)]
     if t.has("euler_deg"):

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from sixdof_jax.core.integrate import Trajectory, propagate
+from sixdof_jax.core.memory import check_saved_size, sample_bytes
 from sixdof_jax.core.model import Model
 from sixdof_jax.core.state import State
 from sixdof_jax.io import builders
@@ -29,7 +30,7 @@ from sixdof_jax.io import coupling as _coupling
 from sixdof_jax.io.reader import CaseError, Table, hint, typename
 
 __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_path",
-           "list_vehicles", "TABLES"]
+           "list_vehicles", "read_toml", "TABLES"]
 
 TABLES = ("vehicle", "planet", "atmosphere", "wind", "aero", "initial", "integration",
           "dispersions",  # [dispersions]: read by sixdof_jax.batch.dispersions (Monte Carlo)
@@ -87,6 +88,9 @@ def case_path(name_or_path: str | Path) -> Path:
     p = Path(name_or_path)
     if p.is_file():
         return p
+    if p.is_dir():
+        raise CaseError(f"case {str(name_or_path)!r} is a directory; give a case file (.toml) "
+                        f"or the name of a shipped case (sixdof cases lists them)")
     stem = p.name[: -len(".toml")] if p.name.endswith(".toml") else p.name
     if p.parent == Path(".") and stem:
         shipped = _cases_dir() / f"{stem}.toml"
@@ -110,12 +114,18 @@ def list_vehicles() -> list[str]:
                   if p.name.endswith(".toml"))
 
 
-def _read_toml(p, source: str) -> dict:
+def read_toml(p, source: str) -> dict:
+    """The parsed TOML file ``p`` (``source``: its name in messages), or a one-line
+    :class:`CaseError`: unreadable, not UTF-8, not valid TOML."""
     try:
         with open(p, "rb") as fh:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
         raise CaseError(f"{source}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:  # TOML is UTF-8 text; a binary or Latin-1 file is not
+        raise CaseError(f"{source}: not UTF-8 text (byte offset {e.start}: "
+                        f"{e.object[e.start:e.start + 1]!r}); a case file is TOML, which is "
+                        f"UTF-8") from None
     except OSError as e:
         raise CaseError(f"{source}: cannot read: {e}") from None
 
@@ -139,7 +149,7 @@ def _resolve_vehicle(t: Table, case_file: str | None) -> Table:
             raise t.error("use", f"{use!r} is not a shipped vehicle{hint(use, names)}; "
                                  f"shipped: {', '.join(names)}, or give a path to a .toml")
         p, label = Path(str(shipped)), f"vehicles/{use}.toml"
-    data = _read_toml(p, label)
+    data = read_toml(p, label)
     data.pop("description", None)
     merged = {**data, **{k: v for k, v in t.data.items() if k != "use"}}
     return Table(f"{t.source} (vehicle from {label})", "vehicle", merged)
@@ -164,7 +174,7 @@ def load_case(path: str | Path, *, initial_state=None) -> Case:
             docstring); the message names the ``[table] key``.
     """
     p = case_path(path)
-    data = _read_toml(p, p.name)
+    data = read_toml(p, p.name)
     return parse_case(data, name=p.stem, source=p.name, path=str(p),
                       initial_state=initial_state)
 
@@ -201,6 +211,7 @@ def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
     model = Model(vehicle=vehicle, planet=planet, atmosphere=atmosphere, wind=wind, aero=aero,
                   rates=rates)
     x0 = builders.initial(tables["initial"], planet, integ, make_state=initial_state)
+    _check_saved_size(tables["integration"], integ, x0)
     cp = spec = None
     given = [f"[{t}]" for t in ("coupling", "startup") if t in data]
     if given:
@@ -217,6 +228,16 @@ def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
                 scheme=integ["scheme"], t_final=integ["t_final"],
                 stop_alt_m=integ["stop_alt_m"], t0=integ["t0"], path=path,
                 freeze=integ["freeze"], coupling=cp, startup=spec)
+
+
+def _check_saved_size(t: Table, integ: dict, x0) -> None:
+    """Refuse, naming the keys, a run whose saved samples would not fit in memory
+    (:mod:`sixdof_jax.core.memory`: what propagate would refuse, said before compiling)."""
+    try:
+        check_saved_size(integ["n_steps"], integ["save_every"], sample_bytes(x0))
+    except ValueError as e:
+        key = "n_steps" if t.has("n_steps") else "t_final_s"
+        raise t.error(f"{key} | save_every", str(e)) from None
 
 
 def run_case(case: Case, progress: bool = False) -> Trajectory:

@@ -200,10 +200,13 @@ def summary(traj, model, *, name: str = "", description: str = "", wall_time_s=N
     :data:`~sixdof_jax.core.events.EVENTS`), ``t_event_s``, ``t_end_s``, ``n_steps`` (accepted
     steps), ``n_samples`` (valid rows), ``n_out_of_range`` (steps whose aero was evaluated
     outside its range), ``wall_time_s`` (if given), ``final`` (the last valid row: the final
-    state in the CSV's columns and units), ``columns`` (column names) and any ``extra``.
+    state in the CSV's columns and units; NaN where the table has no row), ``columns``
+    (column names) and any ``extra``. Any finite or non-finite value is summarized without
+    raising (the caller writes the run's outputs beside it; :func:`write_summary` writes
+    non-finite floats as null).
     """
     table = trajectory_table(traj, model) if table is None else table
-    final = {k: float(v[-1]) for k, v in table.items()}
+    final = {k: _last(v) for k, v in table.items()}
     out = {
         "case": name,
         "description": description,
@@ -211,7 +214,7 @@ def summary(traj, model, *, name: str = "", description: str = "", wall_time_s=N
         "t_event_s": float(traj.t_event),
         "t_end_s": float(traj.t_end),
         "n_steps": int(traj.n_steps),
-        "n_samples": int(len(table["t_s"])),
+        "n_samples": int(len(table.get("t_s", ()))),
         "n_out_of_range": int(traj.n_out_of_range),
         "wall_time_s": None if wall_time_s is None else float(wall_time_s),
         "final": final,
@@ -219,6 +222,12 @@ def summary(traj, model, *, name: str = "", description: str = "", wall_time_s=N
     }
     out.update(extra)
     return out
+
+
+def _last(column) -> float:
+    """The last value of a column as a float (NaN for an empty column)."""
+    a = np.asarray(column, dtype=float).reshape(-1)
+    return float(a[-1]) if a.size else math.nan
 
 
 def write_summary(path: str | Path, summ: dict[str, Any]) -> Path:

@@ -167,3 +167,14 @@ def test_scaled_surrogate_scales_each_coefficient_group(name):
         data["aero"]["scale_C_X9"] = 1.0
         parse_fit_case(data)
     assert jnp.ndim(case.model.aero.scales["C_Na"]) == 0
+
+
+def test_station_file_not_utf8_or_not_csv_is_a_range_data_error(tmp_path):
+    p = tmp_path / "shot.csv"
+    p.write_bytes(("# tir \u00e0 Bourges\n" + _csv("0.0,0,0,0,,0,0")).encode("latin-1"))
+    with pytest.raises(RangeDataError, match=r"shot\.csv: not UTF-8 text \(byte offset 6: "
+                                             r"b'\\xe0'\); station data are a UTF-8 CSV"):
+        read_range_csv(p)
+    with pytest.raises(RangeDataError, match=r"<data>: not a CSV file of numbers \(field "
+                                             r"larger than field limit"):
+        parse_range_csv(_csv("0.0,0,0,0,,0,0", "0.01," + "1" * 200_000 + ",0,0,,0,0"))

@@ -113,6 +113,22 @@ def test_bad_toml_is_a_case_error(tmp_path):
         load_case(p)
 
 
+def test_case_file_not_utf8_is_a_case_error(tmp_path):
+    p = tmp_path / "latin.toml"
+    p.write_bytes(case_path("nesc_01").read_bytes().replace(b"[vehicle]",
+                                                            b"# \xe9t\xe9\n[vehicle]"))
+    with pytest.raises(CaseError, match=r"^latin\.toml: not UTF-8 text \(byte offset \d+: "
+                                        r"b'\\xe9'\); a case file is TOML, which is UTF-8$"):
+        load_case(p)
+    with pytest.raises(CaseError, match=r"is a directory"):
+        load_case(tmp_path)
+
+
+def test_speed_bound_is_inclusive():
+    parse({"initial.v_NED_m_s": [6.0e4, 8.0e4, 0.0]})  # |v| = 1e5 m/s exactly: accepted
+    error({"initial.v_NED_m_s": [6.0e4, 8.0e4, 1.0]})  # 100000.000005 m/s: refused
+
+
 def test_case_error_is_value_error():
     assert issubclass(CaseError, ValueError)
 
@@ -126,7 +142,7 @@ def test_nesc06_against_the_tm_initial_conditions():
     c = load_case("nesc_06")
     veh, pl = c.model.vehicle, c.model.planet
     assert float(veh.m_kg) == SLUG_KG
-    np.testing.assert_allclose(np.asarray(veh.I_B_kg_m2),
+    np.testing.assert_allclose(np.asarray(veh.inertia_tensor()),
                                np.diag([3.6 * SLUG_KG * FT_M**2] * 3), rtol=4e-16, atol=0)
     assert float(veh.S_m2) == pytest.approx(0.1963495 * FT_M**2, rel=1e-15)
     assert (float(pl.a_m), float(pl.mu_m3_s2), float(pl.omega_rad_s)) == (
@@ -391,6 +407,15 @@ def test_t_final_sets_n_steps():
     ({"initial.euler_deg": [0, 0, 0], "initial.yaw_deg": 5.0},
      r"\[initial\] euler_deg: give euler_deg = \[roll, pitch, yaw\] or yaw_deg, not both"),
     ({"initial.euler_deg": [0, 95, 0]}, r"\[initial\] euler_deg: pitch must be within"),
+    # absurd magnitudes (docs/cases.md, input errors)
+    ({"initial.v_NED_m_s": [1e308, 1e308, 0.0]},
+     r"\[initial\] v_NED_m_s: speed 1\.41421e\+308 m/s is more than 100000 m/s"),
+    ({"initial.v_NED_m_s": _DELETE, "initial.speed_m_s": 2e5},
+     r"\[initial\] speed_m_s: speed 200000 m/s is more than 100000 m/s"),
+    ({"integration.n_steps": 2**31}, r"\[integration\] n_steps: must be an integer in "
+                                     r"\[1, 2147483647\]"),
+    ({"integration.n_steps": _DELETE, "integration.t_final_s": 1e300},
+     r"\[integration\] t_final_s: .* steps; at most 2147483647"),
 ])
 def test_validation_error_names_key(changes, pattern):
     msg = error(changes)
