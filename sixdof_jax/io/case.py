@@ -122,6 +122,9 @@ def read_toml(p, source: str) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
         raise CaseError(f"{source}: not valid TOML: {e}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise CaseError(f"{source}: arrays or inline tables nested too deeply to read (a "
+                        f"case file nests a few levels)") from None
     except UnicodeDecodeError as e:  # TOML is UTF-8 text; a binary or Latin-1 file is not
         raise CaseError(f"{source}: not UTF-8 text (byte offset {e.start}: "
                         f"{e.object[e.start:e.start + 1]!r}); a case file is TOML, which is "

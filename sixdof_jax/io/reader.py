@@ -25,6 +25,15 @@ SLUG_FT2 = SLUG_KG * FT_M**2  #: kg m^2 per slug ft^2
 DEG = math.pi / 180.0  #: radians per degree
 
 
+#: TOML's integers are 64-bit (the spec: one that is not is an error); tomllib takes any
+INT64 = (-(2**63), 2**63 - 1)
+
+
+def _digits(v: int) -> int:
+    # not len(repr(v)): Python refuses to print an int of more than 4300 digits
+    return max(1, int(v.bit_length() * math.log10(2)))
+
+
 class CaseError(ValueError):
     """A case file that cannot be turned into a run; the message names table and key."""
 
@@ -95,6 +104,10 @@ class Table:
                 integer and not isinstance(v, int)):
             kind = "an integer" if integer else "a number"
             raise self.error(key, f"must be {kind}, got {typename(v)} {v!r}")
+        if isinstance(v, int) and not INT64[0] <= v <= INT64[1]:
+            raise self.error(key, f"must be a {'64-bit integer' if integer else 'number'}, "
+                                  f"got an integer of about {_digits(v)} digits (TOML's "
+                                  f"integers are 64-bit)")
         if not math.isfinite(v):
             raise self.error(key, f"must be finite, got {v!r}")
         return v if integer else float(v)
@@ -170,6 +183,9 @@ def _nested_numbers(v):
             return [check(y) for y in x]
         if isinstance(x, bool) or not isinstance(x, (int, float)):
             raise _NotNumeric(f"{typename(x)} {x!r}")
+        if isinstance(x, int) and not INT64[0] <= x <= INT64[1]:
+            raise _NotNumeric(f"an integer of about {_digits(x)} digits (TOML's integers "
+                              f"are 64-bit)")
         return float(x)
 
     out = check(v)

@@ -103,6 +103,20 @@ def test_trajectory_that_cannot_fit_in_memory_is_refused_before_compiling(
     _one_line_error(err, "[integration] n_steps", "330 GB", "8 GB", "save_every")
 
 
+@pytest.mark.parametrize("key, value, words", [
+    ("alt_m", "1" + "0" * 400, ["[initial] alt_m", "about 400 digits"]),
+    ("n_steps", "1" + "0" * 400, ["[integration] n_steps", "64-bit integer"]),
+    ("euler_deg", "[0, 1" + "0" * 400 + ", 0]", ["[initial] euler_deg", "about 400 digits"]),
+    ("euler_deg", "[" * 5000 + "]" * 5000, ["nested too deeply"]),
+], ids=["int-in-float-key", "int-in-int-key", "int-in-array", "deep-array"])
+def test_numbers_and_nesting_tomllib_reads_but_a_case_cannot_hold(capsys, tmp_path, key, value,
+                                                                   words):
+    (tmp_path / "case.toml").write_text(_set(BASE, key, value))
+    rc, err = _run(capsys, tmp_path, tmp_path / "case.toml")
+    assert rc == 2
+    _one_line_error(err, "case.toml", *words)
+
+
 #: every numeric key of the case (and the vehicle's, given beside ``use``) set to 1e300
 HUGE_KEYS = ["p_Pa", "T_K", "north_m", "east_m", "alt_m", "dt_s", "m_kg", "S_m2", "L_m",
              "omega_B_deg_s", "euler_deg", "save_every"]

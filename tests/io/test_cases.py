@@ -122,6 +122,11 @@ def test_case_file_not_utf8_is_a_case_error(tmp_path):
         load_case(p)
     with pytest.raises(CaseError, match=r"is a directory"):
         load_case(tmp_path)
+    p = tmp_path / "deep.toml"
+    p.write_text("x = " + "{a = " * 5000 + "1" + "}" * 5000 + "\n")
+    with pytest.raises(CaseError, match=r"^deep\.toml: arrays or inline tables nested too "
+                                        r"deeply"):
+        load_case(p)
 
 
 def test_speed_bound_is_inclusive():
@@ -416,6 +421,13 @@ def test_t_final_sets_n_steps():
                                      r"\[1, 2147483647\]"),
     ({"integration.n_steps": _DELETE, "integration.t_final_s": 1e300},
      r"\[integration\] t_final_s: .* steps; at most 2147483647"),
+    # an integer TOML cannot hold (tomllib reads any): not a float's overflow, not a traceback
+    ({"initial.alt_m": 10**400}, r"\[initial\] alt_m: must be a number, got an integer of "
+                                 r"about 400 digits \(TOML's integers are 64-bit\)"),
+    ({"integration.save_every": 2**63}, r"\[integration\] save_every: must be a 64-bit "
+                                        r"integer, got an integer of about 19 digits"),
+    ({"initial.v_NED_m_s": [0, 10**5000, 0]}, r"\[initial\] v_NED_m_s: must be an array of 3 "
+                                              r"of numbers, got an integer of about 5000 digits"),
 ])
 def test_validation_error_names_key(changes, pattern):
     msg = error(changes)
