@@ -61,7 +61,7 @@ def scipy_rhs(case, model):
     from oracles.surrogates import siad
 
     veh, atm = model.vehicle, model.atmosphere
-    m, I = float(veh.m_kg), np.asarray(veh.I_B_kg_m2)
+    m, I = float(veh.m_kg), np.asarray(veh.inertia_tensor())
     Iinv = np.linalg.inv(I)
     S, L, Lax = float(veh.S_m2), float(veh.L_m), np.asarray(veh.L_axes_m)
     R_gas, gam = float(atm.R_J_kgK), float(atm.gamma)

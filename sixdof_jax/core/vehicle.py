@@ -46,9 +46,10 @@ class Vehicle:
 
     Attributes:
         m_kg: mass [kg].
-        I_B_kg_m2: (3, 3) inertia tensor about the CG in B axes [kg m^2] (or (3,) principal
-            moments, for a vehicle built directly with a diagonal inertia: the equations of
-            motion then divide instead of solving).
+        I_B_kg_m2: the inertia about the CG in B axes [kg m^2]: a (3, 3) tensor, or (3,)
+            principal moments when B is the body's principal axes (as given to
+            :meth:`create`; the equations of motion then divide instead of solving, a static
+            choice by the array's shape). :meth:`inertia_tensor` is (3, 3) either way.
         S_m2: aerodynamic reference area [m^2].
         L_m: aerodynamic reference length (d for projectiles; Reynolds number) [m].
         L_axes_m: (3,) moment reference lengths per body axis, ``[b, c̄, b]`` (span for roll
@@ -72,8 +73,9 @@ class Vehicle:
                I_dry_B_kg_m2=None) -> "Vehicle":
         """Validated constructor: every physical check of a vehicle, in one place.
 
-        ``I_B_kg_m2`` may be a (3,) principal-moment vector or a full symmetric (3, 3)
-        tensor (stored as (3, 3)); it must be positive definite and satisfy the triangle
+        ``I_B_kg_m2`` may be a (3,) principal-moment vector (kept as (3,) for a constant
+        mass: B is then the principal axes, whatever is later put in the leaf) or a full
+        symmetric (3, 3) tensor (kept as (3, 3)); it must be positive definite and satisfy the triangle
         inequalities of a physical body (I_xx + I_yy >= I_zz and cyclic). Case files build
         vehicles through this too (:mod:`sixdof_jax.io.builders`).
 
@@ -148,10 +150,17 @@ class Vehicle:
         common = dict(m_kg=f(m), I_B_kg_m2=f(I), S_m2=f(S_m2), L_m=f(L_m),
                       L_axes_m=f([b_m, c_m, b_m]))
         if burn_s is None:
+            if np.shape(I_B_kg_m2) == (3,):  # principal axes, as given
+                common["I_B_kg_m2"] = f(np.diag(I))
             return Vehicle(**common)
         return BurningVehicle(**common, mdot_kg_s=f(mdot), Idot_B_kg_m2_s=f(Idot),
                               t_ref_s=f(t_ref_s), m_dry_kg=f(m_dry),
                               I_dry_B_kg_m2=f(I + Idot * burn_s))
+
+    def inertia_tensor(self, t=0.0):
+        """I_B at ``t`` as a (3, 3) tensor, whichever form is stored."""
+        I = self.inertia(t)
+        return jnp.diag(I) if I.shape[-1:] == (3,) and I.ndim == 1 else I
 
     def mass(self, t):
         """m [kg] at ``t`` (constant)."""

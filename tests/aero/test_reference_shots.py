@@ -49,7 +49,7 @@ ANF_FREQ_REL = 5e-3
 def test_anf_drop_pitch_frequency(anf_case, anf_native):
     tr = anf_native
     veh = anf_case.model.vehicle
-    I_yy, S, d, m = float(veh.I_B_kg_m2[1, 1]), float(veh.S_m2), float(veh.L_m), float(veh.m_kg)
+    I_yy, S, d, m = float(veh.inertia_tensor()[1, 1]), float(veh.S_m2), float(veh.L_m), float(veh.m_kg)
     p, T = 101325.0, 288.15
     rho, a = p / (R_AIR * T), math.sqrt(GAMMA * R_AIR * T)
     V0 = 2.0 * a
@@ -184,7 +184,7 @@ def test_siad_shot_epicyclic_frequencies(siad_case, siad_traj):
     case, tr = siad_case, siad_traj
     assert tr.event == Event.COMPLETED and int(tr.n_out_of_range) == 0
     veh = case.model.vehicle
-    I = np.diag(np.asarray(veh.I_B_kg_m2))
+    I = np.diag(np.asarray(veh.inertia_tensor()))
     par = siad.default_params()
     mach0 = 1188.9 / math.sqrt(GAMMA * R_AIR * 294.2)
     C_A0 = float(siad.coefficients(FlightCondition(mach0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0),
@@ -211,7 +211,7 @@ def test_siad_shot_epicyclic_frequencies(siad_case, siad_traj):
 def test_siad_shot_total_angle_of_attack_amplitude(siad_case, siad_traj):
     case, tr = siad_case, siad_traj
     veh = case.model.vehicle
-    I = np.diag(np.asarray(veh.I_B_kg_m2))
+    I = np.diag(np.asarray(veh.inertia_tensor()))
     par = siad.default_params()
     th = siad_linear_theory(float(veh.m_kg), I[0], I[1], float(veh.L_m), par.C_ma, par.C_m3,
                             1.45, case.n_steps * case.dt)

@@ -126,7 +126,7 @@ def test_jet_attitude_response_on_a_surrogate(jet_run):
     # jet at r = (-0.12, 0, 0) m blowing along +z_B pushes with f = (0, 0, -F):
     # (r × f)_y = r_z f_x - r_x f_z = -0.12 F (nose down)
     M_y_jet = -0.12 * F
-    alpha_dot_expect = r["K_M"] * M_y_jet / float(veh.I_B_kg_m2[1, 1])
+    alpha_dot_expect = r["K_M"] * M_y_jet / float(veh.inertia_tensor()[1, 1])
     # measured: pitch rate after the first free step over dt (zero aero pitch moment at α = 0,
     # q = 0 at t0; the aero damping enters at O(dt))
     q1 = float(tr.x.omega_B[1, 1])

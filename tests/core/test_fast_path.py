@@ -38,26 +38,29 @@ def test_create_picks_the_type_from_the_mass_flow():
     assert seen == [False]
     # the constant vehicle's mass properties are its stored ones at every time
     assert float(v.mass(7.0)) == 10.0 and float(v.mass_rate(7.0)) == 0.0
-    np.testing.assert_array_equal(np.asarray(v.inertia(7.0)), np.diag([0.1, 2.0, 2.0]))
+    np.testing.assert_array_equal(np.asarray(v.inertia(7.0)), [0.1, 2.0, 2.0])  # as given
+    np.testing.assert_array_equal(np.asarray(v.inertia_tensor(7.0)), np.diag([0.1, 2.0, 2.0]))
     np.testing.assert_array_equal(np.asarray(v.inertia_rate(7.0)), np.zeros((3, 3)))
 
 
 @pytest.mark.parametrize("tensor", [False, True])
 def test_constant_vehicle_equations_equal_a_burning_one_with_no_flow(tensor):
     # the constant type skips the flow terms; a BurningVehicle with mdot = 0 and Idot = 0
-    # forms them (as zeros): the same derivative. (3,) principal moments give the same
-    # derivative as their (3, 3) diagonal.
+    # forms them (as zeros): the same derivative. (3,) principal moments (divided) give the
+    # same derivative as their (3, 3) diagonal (solved).
     I = [[0.1, 0.0, 0.01], [0.0, 2.0, 0.0], [0.01, 0.0, 2.0]] if tensor else [0.1, 2.0, 2.0]
     veh = _vehicle(I_B_kg_m2=I)
     aero = LinearPitchYaw(C_A=0.3, C_Na=10.0, C_ma=-5.0, C_mq=-100.0)
     constant = flat_model(aero, vehicle=veh)
-    noflow = BurningVehicle(m_kg=veh.m_kg, I_B_kg_m2=veh.I_B_kg_m2, S_m2=veh.S_m2, L_m=veh.L_m,
+    I3 = veh.inertia_tensor()
+    noflow = BurningVehicle(m_kg=veh.m_kg, I_B_kg_m2=I3, S_m2=veh.S_m2, L_m=veh.L_m,
                             L_axes_m=veh.L_axes_m, mdot_kg_s=jnp.asarray(0.0),
                             Idot_B_kg_m2_s=jnp.zeros((3, 3)), t_ref_s=jnp.asarray(0.0),
-                            m_dry_kg=veh.m_kg, I_dry_B_kg_m2=veh.I_B_kg_m2)
+                            m_dry_kg=veh.m_kg, I_dry_B_kg_m2=I3)
     models = [constant, replace(constant, "vehicle", noflow)]
-    if not tensor:
-        models.append(replace(constant, "vehicle.I_B_kg_m2", jnp.asarray([0.1, 2.0, 2.0])))
+    if not tensor:  # create kept the principal moments as given: (3,) against its (3, 3)
+        assert veh.I_B_kg_m2.shape == (3,)
+        models.append(replace(constant, "vehicle.I_B_kg_m2", I3))
     q = np.array([0.9, 0.1, -0.3, 0.2])
     x = State(r_I=jnp.array([10.0, -5.0, -1000.0]), v_B=jnp.array([300.0, 7.0, -12.0]),
               att=jnp.asarray(q / np.linalg.norm(q)), omega_B=jnp.array([3.0, -0.4, 0.7]))

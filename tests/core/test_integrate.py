@@ -284,7 +284,7 @@ def test_gradients_match_central_differences():
 
     def final_alt(dv, dq, dm, dIyy):
         veh = model.vehicle
-        veh = Vehicle(m_kg=veh.m_kg + dm, I_B_kg_m2=veh.I_B_kg_m2.at[1, 1].add(dIyy),
+        veh = Vehicle(m_kg=veh.m_kg + dm, I_B_kg_m2=veh.inertia_tensor().at[1, 1].add(dIyy),
                       S_m2=veh.S_m2, L_m=veh.L_m, L_axes_m=veh.L_axes_m)
         m = Model(vehicle=veh, planet=model.planet, atmosphere=model.atmosphere,
                   wind=model.wind, aero=model.aero, rates=model.rates)

@@ -28,7 +28,7 @@ def test_use_takes_the_vehicle_file_in_si():
     v = _case({"use": "nesc_cannonball"}).model.vehicle
     # the NESC cannonball: 1 slug, 3.6 slug ft^2, 0.1963495 ft^2, 0.5 ft (NASA TM-2015-218675)
     assert float(v.m_kg) == SLUG_KG
-    np.testing.assert_allclose(np.diag(np.asarray(v.I_B_kg_m2)), 3.6 * SLUG_KG * FT_M**2,
+    np.testing.assert_allclose(np.diag(np.asarray(v.inertia_tensor())), 3.6 * SLUG_KG * FT_M**2,
                                rtol=1e-15)
     assert float(v.S_m2) == pytest.approx(0.1963495 * FT_M**2, rel=1e-15)
     assert float(v.L_m) == pytest.approx(0.5 * FT_M, rel=1e-15)
