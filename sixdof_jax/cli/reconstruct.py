@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from sixdof_jax.cli._common import err as _err
 
 
@@ -37,9 +39,17 @@ def main(args) -> int:
             raise CaseError(f"case {case.name!r} has [coupling]/[startup] (the coupled "
                             f"driver); sixdof reconstruct fits with the plain propagator only")
         shots = [read_range_csv(p) for p in args.data]
-        res = fit(case.model, shots, settings)
     except (CaseError, RangeDataError, FitError, ParameterError) as e:
         _err(str(e))
+        return 2
+    try:
+        with np.errstate(all="ignore"):  # data that overflow end in the message below
+            res = fit(case.model, shots, settings)
+    except (FitError, ParameterError) as e:
+        _err(str(e))
+        return 2
+    except ValueError as e:  # the propagator's checks, or numpy's on data it cannot fit
+        _err(f"cannot fit {', '.join(str(p) for p in args.data)}: {type(e).__name__}: {e}")
         return 2
     try:
         written = write_outputs(args.out, res, plots=not args.no_plot)

@@ -272,7 +272,9 @@ def check_settings(*, dt, n_steps, save_every=1, scheme="frozen", freeze="coeffi
     if n_steps % save_every:
         raise ValueError(f"n_steps={n_steps} is not a multiple of save_every={save_every}")
     if n_steps > MAX_STEPS:
-        raise ValueError(f"n_steps={n_steps} is more than {MAX_STEPS}: the step counter is a "
+        n = (f"about 10^{int(int(n_steps).bit_length() * 0.30103)}" if n_steps > 10**15
+             else n_steps)
+        raise ValueError(f"n_steps={n} is more than {MAX_STEPS}: the step counter is a "
                          f"32-bit integer; run the steps in several calls")
     if is_concrete(dt) and not (np.all(np.isfinite(dt)) and np.all(np.asarray(dt) > 0)):
         raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")

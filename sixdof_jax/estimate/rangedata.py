@@ -32,6 +32,11 @@ CHANNELS = ("x", "y", "z", "phi", "theta", "psi")
 COLUMNS = ("x_m", "y_m", "z_m", "phi_deg", "theta_deg", "psi_deg")
 SIGMA_COLUMNS = tuple("sigma_" + c for c in COLUMNS)
 _SCALE = np.array([1.0, 1.0, 1.0, math.pi / 180, math.pi / 180, math.pi / 180])
+#: the largest |t_s| [s] and |x|, |y|, |z| [m] a station may have: a range shot lasts a
+#: fraction of a second indoors and seconds outdoors, over at most kilometres (100 km from its
+#: origin a flat range frame is off the curved Earth by 0.8 km); the fit integrates the whole
+#: span at its dt_s, so the bound on t also bounds its step count (1e5 steps at 1 ms)
+MAX_T_S, MAX_XYZ_M = 100.0, 1.0e5
 
 
 class RangeDataError(ValueError):
@@ -166,8 +171,9 @@ def range_data(t_s, y, sigma=None, *, name: str = "shot", source: str = "<arrays
         sigma: (K, 6) standard deviations in SI, NaN for the fit's default; None: all default.
 
     Raises:
-        RangeDataError: bad shapes, infinite values, a station with nothing measured, times
-            not strictly increasing, a non-positive sigma; naming the station.
+        RangeDataError: bad shapes, infinite values, a time beyond :data:`MAX_T_S` or a
+            position beyond :data:`MAX_XYZ_M`, a station with nothing measured, times not
+            strictly increasing, a non-positive sigma; naming the station.
     """
     t = np.asarray(t_s, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -185,6 +191,15 @@ def range_data(t_s, y, sigma=None, *, name: str = "shot", source: str = "<arrays
             raise RangeDataError(f"{where(k)}, column t_s: not finite ({t[k]!r})")
         if np.any(np.isinf(y[k])):
             raise RangeDataError(f"{where(k)}: infinite value in {COLUMNS}")
+        if not abs(t[k]) <= MAX_T_S:
+            raise RangeDataError(f"{where(k)}, column t_s: {float(t[k])!r} s is beyond "
+                                 f"+-{MAX_T_S:g} s (a range shot lasts seconds)")
+        far = np.abs(y[k, :3]) > MAX_XYZ_M
+        if np.any(far):
+            j = int(np.argmax(far))
+            raise RangeDataError(f"{where(k)}, column {COLUMNS[j]}: {float(y[k, j])!r} m is "
+                                 f"beyond +-{MAX_XYZ_M:g} m (the range frame is flat: a range "
+                                 f"is at most kilometres long)")
         if not np.any(np.isfinite(y[k])):
             raise RangeDataError(f"{where(k)}: no measured value (a station with nothing "
                                  f"measured, all NaN)")

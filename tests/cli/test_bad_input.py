@@ -213,3 +213,30 @@ def test_reconstruct_data_path_is_a_directory(capsys, tmp_path):
     assert rc == 2
     _one_line_error(capsys.readouterr().err, "shots", "cannot read")
 
+
+
+def test_reconstruct_absurd_station_time(capsys, tmp_path):
+    (tmp_path / "case.toml").write_text(FIT_CASE)
+    (tmp_path / "shot.csv").write_text(STATIONS + "1e300,9,0,0,,0,0\n")
+    rc = main(["reconstruct", str(tmp_path / "case.toml"), str(tmp_path / "shot.csv"),
+               "--out", str(tmp_path / "out")])
+    assert rc == 2
+    _one_line_error(capsys.readouterr().err, "shot.csv, line 4, column t_s", "+-100 s")
+
+
+def test_reconstruct_a_fit_numpy_cannot_do_is_one_line(capsys, tmp_path, monkeypatch):
+    import numpy as np
+
+    import sixdof_jax.estimate as est
+
+    def svd_fails(*a, **k):  # what numpy raised on stations at t = -5e300 before they were
+        raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")  # bounded
+
+    monkeypatch.setattr(est, "fit", svd_fails)
+    (tmp_path / "case.toml").write_text(FIT_CASE)
+    (tmp_path / "shot.csv").write_text(STATIONS)
+    rc = main(["reconstruct", str(tmp_path / "case.toml"), str(tmp_path / "shot.csv"),
+               "--out", str(tmp_path / "out")])
+    assert rc == 2
+    _one_line_error(capsys.readouterr().err, "cannot fit", "shot.csv", "LinAlgError",
+                    "SVD did not converge")

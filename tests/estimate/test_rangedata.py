@@ -178,3 +178,16 @@ def test_station_file_not_utf8_or_not_csv_is_a_range_data_error(tmp_path):
     with pytest.raises(RangeDataError, match=r"<data>: not a CSV file of numbers \(field "
                                              r"larger than field limit"):
         parse_range_csv(_csv("0.0,0,0,0,,0,0", "0.01," + "1" * 200_000 + ",0,0,,0,0"))
+
+
+def test_station_times_and_positions_within_a_range():
+    from sixdof_jax.estimate.rangedata import MAX_T_S, MAX_XYZ_M
+
+    assert (MAX_T_S, MAX_XYZ_M) == (100.0, 1e5)
+    parse_range_csv(_csv("-100.0,0,0,0,,0,0", "100.0,1e5,-1e5,0,,0,0"))  # the bounds: accepted
+    with pytest.raises(RangeDataError, match=r"line 3, column t_s: 1e\+300 s is beyond "
+                                             r"\+-100 s"):
+        parse_range_csv(_csv("0.0,0,0,0,,0,0", "1e300,5,0,0,,0,0"))
+    with pytest.raises(RangeDataError, match=r"line 2, column z_m: -100000\.5 m is beyond "
+                                             r"\+-100000 m"):
+        parse_range_csv(_csv("0.0,0,0,-100000.5,,0,0"))
