@@ -6,12 +6,15 @@ calls the library's compiled pieces (the initial state's program, :func:`sixdof_
 integrate.run`, the impact refinement, :func:`sixdof_jax.io.outputs.table_program`) through
 serialized programs, with the same arguments the library would pass (its ``*_arguments`` and
 ``prepare`` functions). With programs not kept (``SIXDOF_JAX_EXPORTED=off``,
-``--no-cache``, a progress bar) each call is the library's own.
+``--no-cache``, a progress bar, a callback oracle) the same programs are compiled as usual,
+with the same compiler options.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import types
 
 import jax
 import jax.numpy as jnp
@@ -28,12 +31,26 @@ from sixdof_jax.io import outputs
 
 __all__ = ["initial_state", "propagate_case", "trajectory_table", "prepare_table"]
 
-_refine = jax.jit(refine_impact)
-
-
 def _scalar_options():
     """The kept one-trajectory programs' XLA options (XLA:CPU's; none on other backends)."""
     return dict(_exported.SCALAR_PROGRAM_OPTIONS) if jax.default_backend() == "cpu" else None
+
+
+@functools.cache
+def _programs():
+    """The library's one-trajectory programs jitted with :func:`_scalar_options`: what runs
+    when a program is not kept (``--no-cache``, a progress bar, a callback oracle), so that
+    every path of the command compiles them alike. Built on first use (after JAX starts)."""
+    opts = _scalar_options()
+
+    def jit(fn, **kw):
+        return jax.jit(fn, compiler_options=opts, **kw)
+
+    return types.SimpleNamespace(
+        run=jit(integrate.run.__wrapped__, static_argnames=("settings",)),
+        refine=jit(refine_impact),
+        initial_state=jit(kinematics.initial_state_program.__wrapped__,
+                          static_argnames=("rates", "attitude")))
 
 
 def _trajectory_like(x0) -> integrate.Trajectory:
@@ -46,7 +63,7 @@ def initial_state(planet, **kw) -> State:
     """:func:`sixdof_jax.env.kinematics.initial_state` through a kept program (what
     ``load_case(..., initial_state=...)`` calls for the case's ``[initial]`` table)."""
     args, static = kinematics.initial_state_arguments(planet, **kw)
-    return _exported.call("initial_state", kinematics.initial_state_program, args, static,
+    return _exported.call("initial_state", _programs().initial_state, args, static,
                           out_like=State(r_I=0.0, v_B=0.0, att=0.0, omega_B=0.0),
                           compiler_options=_scalar_options())
 
@@ -54,32 +71,37 @@ def initial_state(planet, **kw) -> State:
 def propagate_case(case, *, progress: bool = False):
     """``sixdof_jax.io.run_case(case)`` for a case that is not coupled: the same arguments
     (:func:`~sixdof_jax.core.integrate.prepare`), the run and the ground crossing as kept
-    programs, the crossing refined only after a run that hit the ground."""
+    programs (:func:`_programs` where one cannot be kept), the crossing refined only after a
+    run that hit the ground."""
     args, settings = integrate.prepare(
         case.model, case.x0, dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
         t0=case.t0, scheme=case.scheme, t_final=case.t_final, stop_alt_m=case.stop_alt_m,
         freeze=case.freeze, progress=progress)
-    if settings.progress is not None or _exported.directory() is None:
-        from sixdof_jax.io import run_case
-
-        return run_case(case, progress=progress)
-    model, x0 = case.model, case.x0
-    clear_oracle_errors(model.aero)
+    model, x0, bar = case.model, case.x0, settings.progress
     settings = settings._replace(refine=False)
     like = _trajectory_like(x0)
-    out = _exported.call("propagate", integrate.run, args, {"settings": settings},
-                         out_like=(like, x0) if settings.ground_stop else like,
-                         compiler_options=_scalar_options())
-    traj = out
-    if settings.ground_stop:
-        traj, x_hit = out
-        if any_ground_impact(traj.status):
-            t_event, x_event = _exported.call(
-                "refine_impact", _refine,
-                (model.planet, traj.x_end, traj.t_end, x_hit, traj.t_event, traj.status,
-                 jnp.asarray(case.stop_alt_m, float)), {},
-                out_like=(0.0, x0), compiler_options=_scalar_options())
-            traj = dataclasses.replace(traj, t_event=t_event, x_event=x_event)
+    clear_oracle_errors(model.aero)
+    if bar is not None:
+        bar.start(case.n_steps // case.save_every)
+    try:
+        out = _exported.call("propagate", _programs().run, args, {"settings": settings},
+                             out_like=(like, x0) if settings.ground_stop else like,
+                             compiler_options=_scalar_options())
+        traj = out
+        if settings.ground_stop:
+            traj, x_hit = out
+            if any_ground_impact(traj.status):
+                t_event, x_event = _exported.call(
+                    "refine_impact", _programs().refine,
+                    (model.planet, traj.x_end, traj.t_end, x_hit, traj.t_event, traj.status,
+                     jnp.asarray(case.stop_alt_m, float)), {},
+                    out_like=(0.0, x0), compiler_options=_scalar_options())
+                traj = dataclasses.replace(traj, t_event=t_event, x_event=x_event)
+        if bar is not None:
+            jax.block_until_ready(traj)
+    finally:
+        if bar is not None:
+            bar.close()
     return integrate.finish(traj, model)
 
 

@@ -158,7 +158,7 @@ def test_a_progress_bar_and_the_off_switch_are_ordinary_calls(kept, monkeypatch,
     model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
     got = _kept.propagate_case(_case(model, _x0()), progress=True)
     assert _files(kept) == []
-    _same(got, propagate(model, _x0(), **KW))  # the library's own call
+    _close(got, propagate(model, _x0(), **KW))  # compiled as usual, with the same options
     monkeypatch.setenv("SIXDOF_JAX_EXPORTED", "off")
     assert _exported.enable(tmp_path / "e") is None
     assert not (tmp_path / "e").exists()
@@ -176,7 +176,7 @@ def test_a_callback_oracle_runs_as_usual(kept):
     model = flat_model(Callback(_Drag()))
     got = _kept.propagate_case(_case(model, _x0()))
     assert _files(kept) == []
-    _same(got, propagate(model, _x0(), **KW))
+    _close(got, propagate(model, _x0(), **KW))
 
 
 def test_a_static_part_printed_by_address_is_not_a_key():
