@@ -128,3 +128,24 @@ def _toml_value(v):
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return repr(v)
+
+
+def run_kill_plan(tmp_path, plan: dict):
+    """Run tests/montecarlo/kill_anywhere.py on ``plan`` (in a child process, as a fresh
+    process would) and return ``(result, stderr)``; the result is the driver's JSON report."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    out = subprocess.run([sys.executable, str(root / "tests/montecarlo/kill_anywhere.py"),
+                          str(tmp_path / "plan.json")], cwd=root, capture_output=True,
+                         text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads((tmp_path / "plan.json.out").read_text())
+    print(f"\n{res['kills']} kills in {res['tries']} tries, {len(res['cuts'])} files cut: "
+          f"{res['cuts']}")
+    assert res["kills"] >= 20 and len(res["cuts"]) >= 10
+    return res, out.stderr

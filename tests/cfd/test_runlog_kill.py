@@ -14,13 +14,12 @@ own advances there, which a restore from a checkpoint restarts), and the same ch
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.helpers import run_kill_plan
+
 pytestmark = pytest.mark.slow
 
 
@@ -32,16 +31,8 @@ def _rows(run):
 def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_log(tmp_path):
     plan = {"job": "coupled", "seed": 23, "root": str(tmp_path), "kills": 20,
             "max_kill_at": 3, "truncate": True, "n_steps": 16, "chunk": 2}
-    (tmp_path / "plan.json").write_text(json.dumps(plan))
-    out = subprocess.run([sys.executable, str(ROOT / "tests/montecarlo/kill_anywhere.py"),
-                          str(tmp_path / "plan.json")], cwd=ROOT, capture_output=True,
-                         text=True, timeout=900)
-    assert out.returncode == 0, out.stderr[-3000:]
-    res = json.loads((tmp_path / "plan.json.out").read_text())
-    print(f"\n{res['kills']} kills in {res['tries']} tries, {len(res['cuts'])} files cut: "
-          f"{res['cuts']}")
-    assert res["kills"] >= 20 and len(res["cuts"]) >= 10
-    assert "dropped a torn last line" in out.stderr  # the repairs said so
+    res, stderr = run_kill_plan(tmp_path, plan)
+    assert "dropped a torn last line" in stderr  # the repairs said so
     ref = _rows(res["ref"])
     assert len(ref) == 17
     ref_ck = [json.loads(x)["step"] for x in

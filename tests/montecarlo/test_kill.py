@@ -11,16 +11,12 @@ the uninterrupted run's, byte for byte.
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from tests.helpers import FLAT_DROP, case_toml
+from tests.helpers import FLAT_DROP, case_toml, run_kill_plan
 
-ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
 
 
@@ -32,15 +28,7 @@ def test_sigkill_anywhere_then_resume_gives_the_uninterrupted_outputs(tmp_path):
     plan = {"job": "mc", "seed": 29, "root": str(tmp_path), "kills": 20, "max_kill_at": 4,
             "truncate": True, "case": str(case), "n_samples": 12, "chunk": 2,
             "cache": str(tmp_path / "jax_cache")}
-    (tmp_path / "plan.json").write_text(json.dumps(plan))
-    out = subprocess.run([sys.executable, str(ROOT / "tests/montecarlo/kill_anywhere.py"),
-                          str(tmp_path / "plan.json")], cwd=ROOT, capture_output=True,
-                         text=True, timeout=900)
-    assert out.returncode == 0, out.stderr[-3000:]
-    res = json.loads((tmp_path / "plan.json.out").read_text())
-    print(f"\n{res['kills']} kills in {res['tries']} tries, {len(res['cuts'])} files cut: "
-          f"{res['cuts']}")
-    assert res["kills"] >= 20 and len(res["cuts"]) >= 10
+    res, stderr = run_kill_plan(tmp_path, plan)
     ref = Path(res["ref"])
     for run in map(Path, res["sessions"]):
         for name in ("samples.csv", "statistics.json", "manifest.json"):
