@@ -348,8 +348,9 @@ def propagate(
         freeze: what a frozen step holds (static): ``"coefficients"`` or ``"loads"``
             (:mod:`sixdof_jax.core.rk4`).
         progress: ``True`` for a tqdm bar, or an object with ``start(total)``, ``update(n)``
-            and ``close()`` (:mod:`sixdof_jax.core.progress`; static, so pass one object to
-            reuse the compiled program across runs). ``None``/``False``: none.
+            and ``close()`` (:mod:`sixdof_jax.core.progress`; static and keyed by identity,
+            so pass one object to reuse the compiled program across runs; under ``jit`` it
+            is driven each time the program runs). ``None``/``False``: none.
         throw: raise :class:`~sixdof_jax.core.errors.PropagationError` when the run ends early
             (a non-finite state or a failed oracle) instead of returning it as data.
 
@@ -368,9 +369,16 @@ def propagate(
                              scheme=scheme, t_final=t_final, stop_alt_m=stop_alt_m,
                              freeze=freeze, progress=progress)
     clear_oracle_errors(model.aero)  # this run's failures go on its trajectory
-    bar = settings.progress
+    bar, total = settings.progress, n_steps // save_every
+    if bar is not None and not all_concrete(args):
+        # traced (jit, vmap, grad): the reporter starts and closes when the program runs,
+        # in order with its updates, not once at trace time
+        jax.debug.callback(lambda: bar.start(total), ordered=True)
+        traj = run(*args, settings=settings)
+        jax.debug.callback(bar.close, ordered=True)
+        return finish(traj, model, throw=throw)
     if bar is not None:
-        bar.start(n_steps // save_every)
+        bar.start(total)
     try:
         traj = run(*args, settings=settings)
         if bar is not None:

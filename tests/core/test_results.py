@@ -154,3 +154,63 @@ def test_model_replace_without_a_value_raises():
         model.replace("aero.C_D")
     assert float(model.replace("aero.C_D", 0.5).aero.C_D) == 0.5
     assert float(model.replace({"aero.C_D": 0.7}).aero.C_D) == 0.7
+
+
+class _Log:
+    """A reporter that records its calls in order; instances compare equal (a dataclass-like
+    value object), as a user's reporter may."""
+
+    def __init__(self, fail=()):
+        self.calls, self.fail = [], fail
+
+    def __eq__(self, other):
+        return isinstance(other, _Log)
+
+    __hash__ = object.__hash__  # equal objects, distinct hashes: the key must be identity
+
+    def start(self, total):
+        self.calls.append(("start", total))
+
+    def update(self, n=1):
+        if "update" in self.fail:
+            raise KeyError("display gone")
+        self.calls.append("update")
+
+    def close(self):
+        if "close" in self.fail:
+            raise OSError("terminal closed")
+        self.calls.append("close")
+
+
+def test_each_progress_object_gets_its_own_updates_and_under_jit_each_call_is_reported():
+    model = flat_model(aero.NoAero())
+    one_run = [("start", 4)] + ["update"] * 4 + ["close"]
+    # two equal reporters: the second run must drive the second object, not the first
+    a, b = _Log(), _Log()
+    sj.propagate(model, _x0(), progress=a, **KW)
+    sj.propagate(model, _x0(), progress=b, **KW)
+    assert a.calls == one_run and b.calls == one_run
+    # under jit: started and closed when the program runs, around its updates, every call
+    c = _Log()
+    f = jax.jit(lambda s: sj.propagate(model, _x0(s), progress=c, **KW).x_end.r_I)
+    f(200.0)
+    f(210.0)
+    jax.effects_barrier()
+    assert c.calls == one_run * 2
+    d = _Log()
+    jax.vmap(lambda s: sj.propagate(model, _x0(u=s), progress=d, **KW).t_end)(
+        jnp.array([200.0, 210.0]))
+    jax.effects_barrier()
+    assert d.calls == one_run
+
+
+def test_a_failing_progress_reporter_does_not_lose_the_run():
+    model = flat_model(aero.NoAero())
+    quiet = sj.propagate(model, _x0(), **KW)
+    bar = _Log(fail=("update", "close"))
+    with pytest.warns(RuntimeWarning, match=r"_Log.update\(\) raised KeyError"):
+        traj = sj.propagate(model, _x0(), progress=bar, **KW)
+    assert traj.event == Event.COMPLETED and bar.calls == [("start", 4)]
+    np.testing.assert_array_equal(np.asarray(traj.x_end.r_I), np.asarray(quiet.x_end.r_I))
+    with pytest.warns(RuntimeWarning, match=r"_Log.close\(\) raised OSError: terminal closed"):
+        sj.propagate(model, _x0(), progress=_Log(fail=("close",)), **KW)
