@@ -229,7 +229,9 @@ class BurningVehicle(Vehicle):
     def inertia(self, t):
         """I_B(t) = I_B + İ_B (t − t_ref), held at its burnout value after burnout. -> (3, 3)."""
         s, _ = self._burning(t)
-        return self.I_B_kg_m2 + self._Idot() * s
+        I = self.I_B_kg_m2
+        I = jnp.diag(I) if I.ndim == 1 else I  # (3,) principal moments put in the leaf
+        return I + self._Idot() * s
 
     def mass_rate(self, t):
         """ṁ at ``t`` (eq. 1): ``mdot_kg_s`` before burnout, 0 after."""

@@ -83,3 +83,23 @@ def test_select_chain_interpolation_equals_numpy_interp():
     xl = np.linspace(0.0, 10.0, 40)
     got = np.asarray(_interp_short(jnp.asarray(x), jnp.asarray(xl), jnp.asarray(np.sin(xl))))
     np.testing.assert_allclose(got, np.interp(x, xl, np.sin(xl)), rtol=0, atol=1e-15)
+
+
+def test_a_burning_vehicle_reads_principal_moments_put_in_its_inertia_leaf():
+    # a (3,) I_B_kg_m2 replaced into a BurningVehicle (a dispersion of principal moments) is
+    # the diagonal tensor: I(t) = diag(I) + İ (t - t_ref), the closed form, symmetric
+    veh = _vehicle(mdot_kg_s=-0.5, m_dry_kg=6.0, Idot_B_kg_m2_s=[-0.001, -0.02, -0.02])
+    moments = np.array([0.2, 3.0, 3.5])
+    got = np.asarray(replace(veh, "I_B_kg_m2", jnp.asarray(moments)).inertia(2.0))
+    np.testing.assert_allclose(got, np.diag(moments + 2.0 * np.array([-0.001, -0.02, -0.02])),
+                               rtol=1e-15, atol=0.0)
+    aero = LinearPitchYaw(C_A=0.3, C_Na=10.0, C_ma=-5.0, C_mq=-100.0)
+    model = flat_model(aero, vehicle=veh)
+    x = State(r_I=jnp.array([10.0, -5.0, -1000.0]), v_B=jnp.array([300.0, 7.0, -12.0]),
+              att=jnp.array([1.0, 0.0, 0.0, 0.0]), omega_B=jnp.array([3.0, -0.4, 0.7]))
+    C = jnp.array([0.3, -0.2, 0.4, 0.01, -0.05, 0.03])
+    f = jax.jit(lambda m: state_derivative(m, x, 2.0, C)[0])
+    a = f(replace(model, "vehicle.I_B_kg_m2", jnp.asarray(moments)))
+    b = f(replace(model, "vehicle.I_B_kg_m2", jnp.diag(jnp.asarray(moments))))
+    for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_allclose(np.asarray(u), np.asarray(v), rtol=1e-14, atol=1e-14)
