@@ -39,7 +39,11 @@ class Event(enum.IntEnum):
     def __str__(self) -> str:  # print(traj.event) shows the label, not the code
         return self.label
 
-    __format__ = object.__format__
+    def __format__(self, spec: str) -> str:
+        # f"{e}" and f"{e:<15}" format the label; an integer presentation (f"{e:d}") the code
+        if spec[-1:] in tuple("bcdoxXn"):
+            return int.__format__(int(self), spec)
+        return format(self.label, spec)
 
     @property
     def label(self) -> str:
@@ -58,17 +62,28 @@ class Event(enum.IntEnum):
 
     @classmethod
     def of(cls, event) -> "Event":
-        """The member for a code (int, or a concrete 0-d array) or a label.
+        """The member for a code (an integer, or a concrete 0-d array of one) or a label.
 
         Raises:
-            ValueError: naming the unknown code or label and the accepted ones.
+            ValueError: naming the unknown code or label and the accepted ones, or a code
+                that is not an integer (``1.5``, ``True``).
+            TypeError: an array of more than one element or of shape (1,) (a batch).
         """
         if isinstance(event, str):
             for e in cls:
                 if e.label == event:
                     return e
             raise ValueError(f"unknown event {event!r}; events: {', '.join(EVENTS)}")
-        code = int(event)
+        shape = np.shape(event)
+        if shape != ():  # a batch's status array, or a (1,) slice of one
+            raise TypeError(f"Event.of takes one event (an int code, a 0-d array or a "
+                            f"label), got an array of shape {shape}: read a batch's "
+                            f"statuses member by member")
+        value = np.asarray(event)
+        if not (np.issubdtype(value.dtype, np.integer) or (
+                np.issubdtype(value.dtype, np.floating) and float(value).is_integer())):
+            raise ValueError(f"an event code is an integer 0..{len(cls) - 1}, got {event!r}")
+        code = int(value)
         if not 0 <= code < len(cls):
             raise ValueError(f"unknown event code {code}; codes 0..{len(cls) - 1}")
         return cls(code)

@@ -214,3 +214,52 @@ def test_a_failing_progress_reporter_does_not_lose_the_run():
     np.testing.assert_array_equal(np.asarray(traj.x_end.r_I), np.asarray(quiet.x_end.r_I))
     with pytest.warns(RuntimeWarning, match=r"_Log.close\(\) raised OSError: terminal closed"):
         sj.propagate(model, _x0(), progress=_Log(fail=("close",)), **KW)
+
+
+class _CFDFailsAt:
+    """A stateful stand-in for a flow solver that counts its requests and fails at one step."""
+
+    stateless = False
+
+    def __init__(self, fail_step):
+        self.fail_step, self.steps = fail_step, []
+
+    def evaluate(self, req):
+        self.steps.append(int(req.step))
+        if int(req.step) >= self.fail_step:
+            raise RuntimeError(f"CFD diverged at step {int(req.step)}")
+        return OracleReply(C=np.array([0.3, 0, 0, 0, 0, 0]))
+
+
+def test_a_coupled_run_stops_asking_a_failed_flow_solver_and_refuses_a_bad_dt():
+    from sixdof_jax.cfd.coupled import Coupling
+
+    oracle = _CFDFailsAt(3)
+    model = flat_model(Callback(oracle))
+    x0 = _x0(u=680.0)
+    with pytest.raises(sj.PropagationError, match="CFD diverged at step 3") as info:
+        sj.propagate_coupled(model, x0, dt=1e-3, n_steps=8, coupling=Coupling(k=2), throw=True)
+    # requests 0..3, then the run has ended: no further (minutes-long) CFD steps
+    assert oracle.steps == [0, 1, 2, 3]
+    assert len(info.value.oracle_errors) == 1 and int(info.value.trajectory.n_steps) == 3
+    for dt in (-1e-3, float("nan")):
+        with pytest.raises(ValueError, match="dt must be finite and > 0"):
+            sj.propagate_coupled(model, x0, dt=dt, n_steps=8, coupling=Coupling(k=2))
+
+
+def test_events_format_as_labels_or_codes_and_refuse_what_is_not_one_code():
+    e = Event.GROUND_IMPACT
+    assert f"{e}|{e:>15}|{e:<15}|{e:d}|{e:03d}" == (
+        "ground_impact|  ground_impact|ground_impact  |1|001")
+    assert "%s %d" % (e, e) == "ground_impact 1"
+    assert Event.of(np.array(3)) is Event.NONFINITE and Event.of(2.0) is Event.FINAL_TIME
+    for bad in (1.5, True, np.float64(0.25)):
+        with pytest.raises(ValueError, match="an event code is an integer 0..4"):
+            Event.of(bad)
+    for shape in ((1,), (2,)):
+        with pytest.raises(TypeError, match=rf"shape \({shape[0]},\)"):
+            Event.of(np.ones(shape, np.int32))
+    batch = sj.propagate_batch(flat_model(aero.NoAero()),
+                               jax.tree.map(lambda v: jnp.stack([v, v]), _x0()), **KW)
+    with pytest.raises(TypeError, match="Event.of takes one event"):
+        batch.event  # noqa: B018
