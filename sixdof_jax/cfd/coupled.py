@@ -39,12 +39,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax._pytree import pytree_dataclass, static
-from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OUT_OF_RANGE, Aero, AeroContext, AeroResult
+from sixdof_jax.aero.base import (STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, Aero,
+                                  AeroContext, AeroResult)
 from sixdof_jax.cfd import jets as _jets
 from sixdof_jax.env.frames import CFDPose, cfd_pose, grid_transform_nd, make_reference
 from sixdof_jax.cfd.interpolate import ORDERS, end_accelerations, substep_states
 from sixdof_jax.aero.callback import clear_oracle_errors
-from sixdof_jax.core.integrate import FREEZES, RunState, Trajectory, all_finite, finish, settle
+from sixdof_jax.core.integrate import (FREEZES, RunState, Trajectory, all_finite, check_settings,
+                                      finish, settle)
 from sixdof_jax.core.rk4 import rk4_step
 from sixdof_jax.core.state import State
 from sixdof_jax.core.airdata import air_data
@@ -263,7 +265,12 @@ def _run(model, dt, coupling, carry0, forced_next, *, n_hist):
                                sub_omega_rel_F_nd=poses.omega_rel_F_nd,
                                jet_p0=p_sub, jet_PR=PR, jet_TR=TR)
         ad = air(x, t)
-        res = model.aero(ad.fc, AeroContext(t=t, step=n, dt=dt, pose=ctx_pose, v_air_B=ad.v_air_B))
+        # once the run has ended the flow solver is not asked again (a CFD step costs
+        # minutes, and a failed solver would only fail again); those samples are masked
+        res = jax.lax.cond(
+            done, lambda: AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32)),
+            lambda: model.aero(ad.fc, AeroContext(t=t, step=n, dt=dt, pose=ctx_pose,
+                                                  v_air_B=ad.v_air_B)))
         # -- the jets' own load, held over the step
         if jets is None:
             extra = (zero3, zero3)
@@ -336,6 +343,7 @@ def start(model, x0: State, *, dt, t0=0.0, coupling: Coupling, history=None):
         ``(coupling, carry)``: the :class:`Coupling` to pass to :func:`advance` and the
         :class:`CoupledCarry` at the first state (the history's first, or X(t0)).
     """
+    check_settings(dt=dt, n_steps=1)
     cp = _checked(model, x0, t0, coupling)
     return cp, _start_carry(model, x0, dt, jnp.asarray(t0, float), cp, history)
 
@@ -351,8 +359,7 @@ def advance(model, carry: CoupledCarry, *, dt, n_steps: int, coupling: Coupling,
     Returns:
         ``(trajectory, carry)``: the chunk's :class:`CoupledTrajectory` and its final carry.
     """
-    if not (isinstance(n_steps, int) and n_steps >= 1):
-        raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
+    check_settings(dt=dt, n_steps=n_steps)
     n_hist = _n_hist(history)
     forced = _forced_inputs(x0, history, int(carry.n), n_steps)
     return _run(model, dt, coupling, carry, forced, n_hist=n_hist)
@@ -381,10 +388,11 @@ def propagate_coupled(model, x0: State, *, dt, n_steps: int, t0=0.0, coupling: C
         chunks with a durable log: :func:`sixdof_jax.cfd.runlog.run_coupled`.)
 
     Raises:
-        ValueError: a bad order, freeze, k, step count, or jets without a controller.
+        RuntimeError: JAX's double precision is off.
+        ValueError: a bad order, freeze, k, step count (as ``propagate``'s), a ``dt`` that is
+            not finite and > 0, or jets without a controller.
     """
-    if not (isinstance(n_steps, int) and n_steps >= 1):
-        raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
+    check_settings(dt=dt, n_steps=n_steps)  # as propagate's: x64, dt > 0, the step count
     cp, carry = start(model, x0, dt=dt, t0=t0, coupling=coupling, history=history)
     clear_oracle_errors(model.aero)  # this run's failures go on its trajectory
     tr, _ = advance(model, carry, dt=dt, n_steps=_n_hist(history) + n_steps, coupling=cp,
