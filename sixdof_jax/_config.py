@@ -23,7 +23,8 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["OFF", "SMALL_LOOP_BYTES", "CACHE", "EXPORTED", "is_off", "small_loop_bytes",
+__all__ = ["OFF", "SMALL_LOOP_BYTES", "MAX_SMALL_LOOP_BYTES", "CACHE", "EXPORTED", "is_off",
+           "small_loop_bytes",
            "cache_dir", "exported_enabled", "require_x64"]
 
 #: the words that turn a setting off
@@ -36,6 +37,9 @@ EXPORTED = "SIXDOF_JAX_EXPORTED"
 #: bytes: a single trajectory's step loop touches ~20 KB, a batch of B about B times that, so
 #: one trajectory and small batches become one loop function; large batches stay kernels
 DEFAULT_SMALL_LOOP_BYTES = 1 << 20
+
+#: the largest threshold XLA parses (an int64); a larger one fails the first compile
+MAX_SMALL_LOOP_BYTES = 2**63 - 1
 
 
 def is_off(value: str | None) -> bool:
@@ -60,9 +64,9 @@ def small_loop_bytes(environ: Mapping[str, str] = os.environ) -> int | None:
     except ValueError:
         raise ValueError(f"{SMALL_LOOP_BYTES}={raw!r}: expected a number of bytes, or 'off'"
                          ) from None
-    if n < 0:
-        raise ValueError(f"{SMALL_LOOP_BYTES}={raw!r}: expected a number of bytes >= 0, or "
-                         f"'off'")
+    if not 0 <= n <= MAX_SMALL_LOOP_BYTES:
+        raise ValueError(f"{SMALL_LOOP_BYTES}={raw!r}: expected a number of bytes from 0 to "
+                         f"{MAX_SMALL_LOOP_BYTES}, or 'off'")
     return n
 
 

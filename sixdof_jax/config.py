@@ -32,7 +32,10 @@ from __future__ import annotations
 import os
 from collections.abc import MutableMapping
 
-from sixdof_jax._config import DEFAULT_SMALL_LOOP_BYTES, require_x64, small_loop_bytes
+import numpy as np
+
+from sixdof_jax._config import (DEFAULT_SMALL_LOOP_BYTES, MAX_SMALL_LOOP_BYTES, require_x64,
+                                small_loop_bytes)
 
 __all__ = ["SMALL_LOOP_OPTION", "DEFAULT_SMALL_LOOP_BYTES", "small_loops", "threshold_flag",
            "backend_started", "require_x64"]
@@ -86,10 +89,12 @@ def small_loops(nbytes: int | None = None, *,
         nbytes = small_loop_bytes(environ)
         if nbytes is None:
             return False
-    elif not (isinstance(nbytes, int) and nbytes >= 0):
-        raise ValueError(f"nbytes must be an int >= 0, got {nbytes!r}")
+    elif (isinstance(nbytes, bool) or not isinstance(nbytes, (int, np.integer))
+          or not 0 <= nbytes <= MAX_SMALL_LOOP_BYTES):
+        raise ValueError(f"nbytes must be an int from 0 to {MAX_SMALL_LOOP_BYTES}, got "
+                         f"{nbytes!r}")
     flags = environ.get("XLA_FLAGS", "")
-    if SMALL_LOOP_OPTION in flags:
+    if f"{SMALL_LOOP_OPTION}=" in flags:  # the option itself, not a longer name
         return False
     if backend_started():
         raise RuntimeError(

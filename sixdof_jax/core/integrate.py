@@ -290,8 +290,9 @@ def _check_x0(x0: State) -> None:
 
 def finish(traj: Trajectory, model, *, throw: bool = False):
     """A run's trajectory with the oracle errors recorded in the model's error logs (cleared
-    when the run started: :func:`propagate`), raising if asked. With ``throw``, a run that ended early raises :class:`PropagationError` (on values: carrying
-    the trajectory and its errors; traced: at run time, through a host callback).
+    when the run started: :func:`propagate`), raising if asked. With ``throw``, a run that
+    ended early raises :class:`PropagationError` (on values: carrying the trajectory and its
+    errors; traced: at run time, through a host callback).
     """
     if all_concrete(traj):
         errs = tuple(oracle_errors(model.aero))

@@ -161,3 +161,32 @@ def test_the_step_loop_is_one_function_and_the_results_do_not_change():
                   drop=())
     assert on["hoisted"] and not off["hoisted"]
     np.testing.assert_allclose(on["x"], off["x"], rtol=1e-13, atol=1e-12)
+
+
+def _xla_compiles_with_threshold(nbytes: int) -> bool:
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["XLA_FLAGS"] = f"--xla_backend_extra_options={config.SMALL_LOOP_OPTION}={nbytes}"
+    code = ("import jax, jax.numpy as jnp; "
+            "jax.jit(lambda x: x + 1)(jnp.ones(2)).block_until_ready()")
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          timeout=120).returncode == 0
+
+
+def test_small_loops_refuses_what_xla_cannot_parse_and_reads_only_its_own_option(monkeypatch):
+    monkeypatch.setattr(config, "backend_started", lambda: False)
+    # XLA itself parses the threshold as an int64: 2**63 fails the first compile
+    assert _xla_compiles_with_threshold(2**63 - 1) and not _xla_compiles_with_threshold(2**63)
+    with pytest.raises(ValueError, match=f"{_config.SMALL_LOOP_BYTES}='{2**63}'.*from 0 to"):
+        config.small_loops(environ={_config.SMALL_LOOP_BYTES: str(2**63)})
+    for bad in (2**63, True):  # a bool is no number of bytes
+        with pytest.raises(ValueError, match="nbytes must be an int from 0 to"):
+            config.small_loops(bad, environ={})
+    env = {_config.SMALL_LOOP_BYTES: str(2**63 - 1)}
+    assert config.small_loops(environ=env) is True
+    env = {}
+    assert config.small_loops(np.int64(64), environ=env) is True
+    assert env["XLA_FLAGS"].endswith(f"{config.SMALL_LOOP_OPTION}=64")
+    # another flag whose name starts with the option's is not the option
+    env = {"XLA_FLAGS": f"--{config.SMALL_LOOP_OPTION}_other=1"}
+    assert config.small_loops(99, environ=env) is True
+    assert env["XLA_FLAGS"].endswith(f"--xla_backend_extra_options={config.SMALL_LOOP_OPTION}=99")
