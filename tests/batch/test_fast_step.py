@@ -54,14 +54,15 @@ def _random_states(rng, n, flat):
 
 def _plain_step(model, x, t, dt, freeze):
     """A plain single-trajectory frozen RK4 step written here: ``tree_map`` arithmetic on the
-    State pytree, the vehicle as given (time-dependent mass and a general 3x3 inertia solve),
+    State pytree, the vehicle as a burning one (time-dependent mass, a general 3x3 solve),
     ``jnp.interp`` for the Mach table: none of the batched path's flat vector, constant-mass
     vehicle or select-chain interpolation."""
     v = model.vehicle  # as a burning vehicle with no flow: the flow terms formed, as zeros
+    I3 = v.inertia_tensor()  # a general (3, 3) tensor: solved, not divided
     model = sj.replace(model, "vehicle", sj.BurningVehicle(
-        m_kg=v.m_kg, I_B_kg_m2=v.I_B_kg_m2, S_m2=v.S_m2, L_m=v.L_m, L_axes_m=v.L_axes_m,
+        m_kg=v.m_kg, I_B_kg_m2=I3, S_m2=v.S_m2, L_m=v.L_m, L_axes_m=v.L_axes_m,
         mdot_kg_s=jnp.asarray(0.0), Idot_B_kg_m2_s=jnp.zeros((3, 3)), t_ref_s=jnp.asarray(0.0),
-        m_dry_kg=v.m_kg, I_dry_B_kg_m2=v.I_B_kg_m2))
+        m_dry_kg=v.m_kg, I_dry_B_kg_m2=I3))
     res, ad = aero_coefficients(model, x, t, 0, dt)
     C, held = res.C, None
     if freeze == "loads":
