@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from sixdof_jax.core.events import Event
 
 __all__ = ["PropagationError"]
@@ -29,12 +31,15 @@ class PropagationError(RuntimeError):
         if trajectory is not None and trajectory.status.ndim == 0:
             text += f" at t = {float(trajectory.t_event):.6g} s after " \
                     f"{int(trajectory.n_steps)} steps"
+        elif trajectory is not None:  # a batch: which members
+            codes = np.ravel(np.asarray(trajectory.status))
+            early = [i for i, c in enumerate(codes) if not Event(int(c)).ok]
+            shown = ", ".join(map(str, early[:10])) + (", ..." if len(early) > 10 else "")
+            text += f" in {len(early)} of {codes.size} members (index {shown})"
         if self.oracle_errors:
             text += f"; {self.oracle_errors[0]}"
         super().__init__(text)
 
 
 def _first_early(status) -> Event:
-    import numpy as np
-
     return min(Event(int(c)) for c in np.unique(np.asarray(status)) if not Event(int(c)).ok)

@@ -207,10 +207,10 @@ def test_each_progress_object_gets_its_own_updates_and_under_jit_each_call_is_re
 def test_a_failing_progress_reporter_does_not_lose_the_run():
     model = flat_model(aero.NoAero())
     quiet = sj.propagate(model, _x0(), **KW)
-    bar = _Log(fail=("update", "close"))
+    bar = _Log(fail=("update",))
     with pytest.warns(RuntimeWarning, match=r"_Log.update\(\) raised KeyError"):
         traj = sj.propagate(model, _x0(), progress=bar, **KW)
-    assert traj.event == Event.COMPLETED and bar.calls == [("start", 4)]
+    assert traj.event == Event.COMPLETED and bar.calls == [("start", 4), "close"]
     np.testing.assert_array_equal(np.asarray(traj.x_end.r_I), np.asarray(quiet.x_end.r_I))
     with pytest.warns(RuntimeWarning, match=r"_Log.close\(\) raised OSError: terminal closed"):
         sj.propagate(model, _x0(), progress=_Log(fail=("close",)), **KW)
@@ -263,3 +263,14 @@ def test_events_format_as_labels_or_codes_and_refuse_what_is_not_one_code():
                                jax.tree.map(lambda v: jnp.stack([v, v]), _x0()), **KW)
     with pytest.raises(TypeError, match="Event.of takes one event"):
         batch.event  # noqa: B018
+
+
+def test_a_batch_error_names_the_members_that_ended_early():
+    model = flat_model(aero.NoAero())
+    xs = jax.tree.map(lambda a: jnp.stack([a] * 4), _x0())
+    xs = State(r_I=xs.r_I, v_B=xs.v_B.at[jnp.array([1, 3]), 0].set(jnp.nan), att=xs.att,
+               omega_B=xs.omega_B)
+    with pytest.raises(sj.PropagationError,
+                       match=r"nonfinite_state .* in 2 of 4 members \(index 1, 3\)") as info:
+        sj.propagate_batch(model, xs, throw=True, chunk_size=3, **KW)
+    assert [int(c) for c in info.value.trajectory.status] == [0, 3, 0, 3]
