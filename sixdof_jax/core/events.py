@@ -29,7 +29,9 @@ class Event(enum.IntEnum):
     ORACLE_FAILED = 4
 
     def __eq__(self, other):
-        # a member also equals its label: ``traj.event == "ground_impact"`` reads as written
+        # a member also equals its label: ``traj.event == "ground_impact"`` reads as written.
+        # Its hash stays the code's, so as a dict key or in a set it is the int, not the
+        # label: key by member or code (``{Event.GROUND_IMPACT: ...}``), never by label.
         if isinstance(other, str):
             return self.label == other
         return int.__eq__(self, other)

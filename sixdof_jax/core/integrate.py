@@ -265,9 +265,10 @@ def check_settings(*, dt, n_steps, save_every=1, scheme="frozen", freeze="coeffi
     """
     require_x64()
     check_scheme(scheme, freeze, aero)
-    if not (isinstance(n_steps, (int, np.integer)) and n_steps > 0):
+    if isinstance(n_steps, bool) or not (isinstance(n_steps, (int, np.integer)) and n_steps > 0):
         raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
-    if not (isinstance(save_every, (int, np.integer)) and save_every > 0):
+    if isinstance(save_every, bool) or not (isinstance(save_every, (int, np.integer))
+                                            and save_every > 0):
         raise ValueError(f"save_every must be a positive int, got {save_every!r}")
     if n_steps % save_every:
         raise ValueError(f"n_steps={n_steps} is not a multiple of save_every={save_every}")

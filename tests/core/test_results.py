@@ -274,3 +274,10 @@ def test_a_batch_error_names_the_members_that_ended_early():
                        match=r"nonfinite_state .* in 2 of 4 members \(index 1, 3\)") as info:
         sj.propagate_batch(model, xs, throw=True, chunk_size=3, **KW)
     assert [int(c) for c in info.value.trajectory.status] == [0, 3, 0, 3]
+
+
+def test_a_bool_is_not_a_step_count():
+    model = flat_model(aero.NoAero())
+    for bad in (dict(n_steps=True), dict(n_steps=4, save_every=True)):
+        with pytest.raises(ValueError, match="must be a positive int"):
+            sj.propagate(model, _x0(), dt=0.01, stop_alt_m=None, **bad)
