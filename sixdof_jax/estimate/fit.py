@@ -49,6 +49,7 @@ from sixdof_jax.estimate.parameters import (
     initial_state_from,
     make_layout,
 )
+from sixdof_jax.estimate.budget import jacobian_memory_problem
 from sixdof_jax.estimate.losses import loss_functions as _loss_fns
 from sixdof_jax.estimate.rangedata import CHANNELS, RangeData
 
@@ -397,8 +398,11 @@ def fit(model, shots: list[RangeData], settings: FitSettings = FitSettings(), *,
         initial = initial.copy()
         initial[:, keep] = base[:, keep]
         base = initial
-    problem = _Problem(model, layout, base, shot_data, n_steps)
     theta0 = np.concatenate([aero_values(model, layout), base.reshape(-1)[layout.init_index()]])
+    too_big = jacobian_memory_problem(n_steps, theta0.size, settings.dt_s)
+    if too_big:
+        raise FitError(too_big)
+    problem = _Problem(model, layout, base, shot_data, n_steps)
     rho, weights = _loss_fns(settings.loss, settings.loss_scale)
 
     def sig_of(J, w):
