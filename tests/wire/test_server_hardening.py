@@ -355,7 +355,7 @@ def test_remote_oracle_refuses_a_status_outside_0_1_2(status):
 
 @pytest.mark.parametrize("status", [3, -1, 0.5])
 def test_the_bridge_refuses_a_status_outside_0_1_2(status):
-    from sixdof_jax.aero.callback import _reply_vector
+    from sixdof_jax.aero.host import _reply_vector
 
     with pytest.raises(ValueError, match="status"):
         _reply_vector(OracleReply(C=np.zeros(6), status=status))
