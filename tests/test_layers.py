@@ -323,3 +323,12 @@ def test_the_check_passes_a_clean_package_and_sees_the_facade(tmp_path):
     assert graph["toy.high.b"] == {"toy.low.a": 1, "toy.low": 2}
     assert cycles(graph) == []
     assert upward_imports(graph, TOY_LAYERS, "toy") == [("toy.high.c", "toy", 3)]
+
+
+def test_no_module_is_over_500_lines():
+    # small modules with one job (issue 20): a module that outgrows this is split
+    root = Path(__file__).resolve().parents[1]
+    long = [f"{p.relative_to(root)}: {n}" for pkg in ("sixdof_jax", "oracles")
+            for p in sorted((root / pkg).rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > 500]
+    assert not long, long
