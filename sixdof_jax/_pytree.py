@@ -29,6 +29,23 @@ def pytree_dataclass(cls):
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
 
 
+class Identity:
+    """A static key for an object: hashed and compared by identity (also when the object is
+    unhashable or defines its own equality), so a program compiled for one object is never
+    reused for an equal other one."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj):
+        self.obj = obj
+
+    def __hash__(self):
+        return id(self.obj)
+
+    def __eq__(self, other):
+        return isinstance(other, Identity) and other.obj is self.obj
+
+
 _MISSING = object()
 
 

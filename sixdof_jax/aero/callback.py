@@ -57,6 +57,7 @@ from oracles.interface import (FLIGHT_CONDITION_FIELDS, STATUS_FAILED, FlightCon
                                OracleRequest)
 from oracles.jacobian import central_difference_jacobian
 
+from sixdof_jax._pytree import Identity
 from sixdof_jax.aero.base import Aero, AeroContext, AeroResult, walk
 from sixdof_jax.aero.errors import OracleError, OracleErrorLog
 from sixdof_jax.aero.host import (_N_FC, _batch_shape, _Calls, _failed, _reply_vector, _request,
@@ -120,21 +121,6 @@ def clear_oracle_errors(obj) -> None:
 
 # ---------------------------------------------------------------------------------------------
 # the aero model
-
-
-class _Identity:
-    """Static key for an oracle object: hashed and compared by identity (also when unhashable)."""
-
-    __slots__ = ("obj",)
-
-    def __init__(self, obj):
-        self.obj = obj
-
-    def __hash__(self):
-        return id(self.obj)
-
-    def __eq__(self, other):
-        return isinstance(other, _Identity) and other.obj is self.obj
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,7 +203,7 @@ class Callback(Aero):
 def _flatten(cb):
     # the log is static and compared by identity: a program traced for one Callback writes to
     # its log only, and is not reused for another Callback of the same oracle
-    return (cb.frame_reference,), (_Identity(cb.oracle), cb.jacobian, cb.fd_rel_step,
+    return (cb.frame_reference,), (Identity(cb.oracle), cb.jacobian, cb.fd_rel_step,
                                     cb.vmap_method, cb.error_log, cb.timeout_s)
 
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import warnings
 
+from sixdof_jax._pytree import Identity
+
 __all__ = ["TqdmProgress", "as_progress"]
 
 
@@ -41,21 +43,12 @@ class TqdmProgress:
             self._bar = None
 
 
-class _Held:
+class _Held(Identity):
     """A reporter as the compiled program holds it: keyed by the reporter's identity (a
     program traced for one reporter must not drive an equal other one), its ``update`` and
     ``close`` failures warned about instead of losing the run."""
 
-    __slots__ = ("obj",)
-
-    def __init__(self, obj):
-        self.obj = obj
-
-    def __hash__(self):
-        return id(self.obj)
-
-    def __eq__(self, other):
-        return isinstance(other, _Held) and other.obj is self.obj
+    __slots__ = ()
 
     def start(self, total: int) -> None:
         self.obj.start(total)
