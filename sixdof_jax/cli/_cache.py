@@ -9,9 +9,11 @@ them instead of compiling. Where it lives (:func:`sixdof_jax._config.cache_dir`)
   ``none``) turns it off, any other value is the directory to use;
 * otherwise ``$XDG_CACHE_HOME/sixdof_jax/jax``, i.e. ``~/.cache/sixdof_jax/jax``.
 
-With it, :mod:`sixdof_jax.cli._exported` keeps the traced programs in ``<cache>/exported``,
-so that a warm run skips tracing as well as XLA. Only the command line switches this on; the
-library never does (a user's own program decides that with ``jax.config``).
+With it, :mod:`sixdof_jax.cli._exported` keeps the command's compiled executables in
+``<cache>/exported``, so that a warm run neither traces, lowers nor compiles them (JAX's cache
+then serves the programs that cannot be kept: a progress bar, a callback oracle). Only the
+command line switches this on; the library never does (a user's own program decides that
+with ``jax.config``).
 """
 
 from __future__ import annotations

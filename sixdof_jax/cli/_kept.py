@@ -1,13 +1,13 @@
-"""What ``sixdof run`` computes, through kept programs (:mod:`sixdof_jax.cli._exported`).
+"""What ``sixdof run`` computes, through kept executables (:mod:`sixdof_jax.cli._exported`).
 
 The library's functions are plain: every call traces. A command-line run is one short process,
-where tracing the propagator and the outputs table costs more than the run, so here the CLI
-calls the library's compiled pieces (the initial state's program, :func:`sixdof_jax.core.
-integrate.run`, the impact refinement, :func:`sixdof_jax.io.outputs.table_program`) through
-serialized programs, with the same arguments the library would pass (its ``*_arguments`` and
-``prepare`` functions). With programs not kept (``SIXDOF_JAX_EXPORTED=off``,
-``--no-cache``, a progress bar, a callback oracle) the same programs are compiled as usual,
-with the same compiler options.
+where tracing and compiling the propagator and the outputs table costs more than the run, so
+here the CLI calls the library's compiled pieces (:func:`sixdof_jax.core.integrate.run`, the
+impact refinement, :func:`sixdof_jax.io.outputs.table_program`) through kept executables,
+with the same arguments the library would pass (its ``*_arguments`` and ``prepare``
+functions), and computes the initial state in numpy (no program at all). With programs not
+kept (``SIXDOF_JAX_EXPORTED=off``, ``--no-cache``, a progress bar, a callback oracle) the
+same programs are compiled as usual, with the same compiler options.
 """
 
 from __future__ import annotations
@@ -48,9 +48,7 @@ def _programs():
 
     return types.SimpleNamespace(
         run=jit(integrate.run.__wrapped__, static_argnames=("settings",)),
-        refine=jit(refine_impact),
-        initial_state=jit(kinematics.initial_state_program.__wrapped__,
-                          static_argnames=("rates", "attitude")))
+        refine=jit(refine_impact))
 
 
 def _trajectory_like(x0) -> integrate.Trajectory:
@@ -60,12 +58,12 @@ def _trajectory_like(x0) -> integrate.Trajectory:
 
 
 def initial_state(planet, **kw) -> State:
-    """:func:`sixdof_jax.env.kinematics.initial_state` through a kept program (what
-    ``load_case(..., initial_state=...)`` calls for the case's ``[initial]`` table)."""
-    args, static = kinematics.initial_state_arguments(planet, **kw)
-    return _exported.call("initial_state", _programs().initial_state, args, static,
-                          out_like=State(r_I=0.0, v_B=0.0, att=0.0, omega_B=0.0),
-                          compiler_options=_scalar_options())
+    """:func:`sixdof_jax.env.kinematics.initial_state` computed in numpy
+    (:func:`~sixdof_jax.env.kinematics.initial_state_numpy`, equal to round-off), without a
+    program: what ``load_case(..., initial_state=...)`` calls for the case's ``[initial]``
+    table. Its leaves are put on the default device, uncommitted, as the library's are."""
+    x = kinematics.initial_state_numpy(planet, **kw)
+    return jax.tree.map(jax.device_put, x)
 
 
 def propagate_case(case, *, progress: bool = False):
@@ -119,13 +117,7 @@ def prepare_table(model, x0, n_samples: int) -> bool:
     compile then overlaps the propagator's instead of following it. Returns whether a thread
     was started (only where programs are kept)."""
     n, f8 = int(n_samples), jnp.result_type(float)
-    # on the default device, committed, as a program's outputs are (jit compiles again for
-    # arrays committed to a device when it was compiled for inputs placed nowhere)
-    on = jnp.zeros(()).sharding
-
-    def like(shape, dtype):
-        return jax.ShapeDtypeStruct(shape, dtype, sharding=on)
-
+    like = jax.ShapeDtypeStruct
     xs = jax.tree.map(lambda a: like((n, *np.shape(a)), jnp.result_type(a)), x0)
     ts, Cs = like((n,), f8), like((n, 6), f8)
     return _exported.prepare("table", outputs.table_program,

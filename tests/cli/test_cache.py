@@ -51,13 +51,12 @@ def _run(case, out, cache):
 def test_second_run_loads_the_cache_and_writes_the_same_outputs(tmp_path):
     cache = tmp_path / "cache"
     first = _run("nesc_01", tmp_path / "a", cache)
-    entries = sorted(p.name for p in cache.iterdir())
-    assert any("propagate" in n for n in entries) and any("table" in n for n in entries)
-    # and the traced programs, which the second run reads instead of tracing (cli/_exported.py)
-    assert {p.name.split("-")[0] for p in (cache / "exported").iterdir()} == {
-        "initial_state", "propagate", "table"}
+    # the compiled programs, which the second run reads instead of compiling (cli/_exported.py);
+    # the initial state is computed without one
+    kept = sorted((cache / "exported").iterdir())
+    assert {p.name.split("-")[0] for p in kept} == {"propagate", "table"}
+    before = {p: p.stat().st_mtime_ns for p in cache.rglob("*")}
     second = _run("nesc_01", tmp_path / "b", cache)
     assert second == first
-    # nothing new to compile for the same case: no new program entries
-    assert {n for n in (p.name for p in cache.iterdir()) if "propagate" in n or "table" in n} \
-        == {n for n in entries if "propagate" in n or "table" in n}
+    # nothing new to compile for the same case: no file written or rewritten
+    assert {p: p.stat().st_mtime_ns for p in cache.rglob("*")} == before

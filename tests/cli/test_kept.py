@@ -1,16 +1,18 @@
-"""The command line's kept programs (sixdof_jax/cli/_kept.py over sixdof_jax/cli/_exported.py).
+"""The command line's kept executables (sixdof_jax/cli/_kept.py over sixdof_jax/cli/_exported.py).
 
-* a kept program gives the trajectory, the impact state and the table that the library gives,
-  bit for bit, with and without a ground impact;
-* a warm ``sixdof run`` (a new process on the files of a first) traces none of the library's
-  programs, only the kept wrappers; with kept programs off it traces them (so the check can
-  fail);
-* a bad file is replaced; settings and shapes are part of the key; a callback oracle or a
-  progress bar runs as an ordinary call; a prepared table is used.
+* a kept executable gives the trajectory, the impact state and the table that the library
+  gives, with and without a ground impact, read back bit for bit;
+* a warm ``sixdof run`` (a new process on the files of a first) traces, lowers and compiles
+  none of the library's programs and imports no scipy; with kept programs off it traces them
+  (so the check can fail);
+* a bad, truncated, corrupt or foreign file is a clean miss, and is replaced; settings and
+  shapes are part of the key; a callback oracle or a progress bar runs as an ordinary call; a
+  prepared table is used.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -69,7 +71,7 @@ def _new_process():
 
 
 def _files(d):
-    return sorted(p.name for p in d.glob("*.jaxexport"))
+    return sorted(p.name for p in d.glob("*" + _exported.SUFFIX))
 
 
 def _same(a, b):
@@ -110,30 +112,82 @@ def test_the_impact_is_refined_by_a_kept_program_only_after_an_impact(kept):
     _close(hit, plain)  # t_event and x_event included
 
 
-def test_the_initial_state_and_the_table_through_kept_programs(kept):
+def test_the_initial_state_without_a_program_and_the_table_through_a_kept_one(kept):
     kw = dict(lat=0.3, lon=-1.1, alt=9000.0, v_NED=[100.0, -20.0, 5.0], euler=[0.1, 0.2, 0.3],
               omega_B=[0.01, 0.02, 0.03], rates="relative")
-    first = _kept.initial_state(Planet.wgs84(), **kw)
-    _new_process()
-    again = _kept.initial_state(Planet.wgs84(), **kw)
-    plain = initial_state(Planet.wgs84(), **kw)
-    _same(again, first)
-    _close(first, plain)
+    first = _kept.initial_state(Planet.wgs84(), **kw)  # numpy: nothing traced, nothing kept
+    assert _files(kept) == [] and all(isinstance(a, jax.Array) for a in jax.tree.leaves(first))
+    _close(first, initial_state(Planet.wgs84(), **kw))
     model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
     traj = propagate(model, _x0(), **KW)
     table, ref = _kept.trajectory_table(traj, model), outputs.trajectory_table(traj, model)
     assert list(table) == list(ref) and all(np.array_equal(table[k], ref[k]) for k in ref)
-    assert sorted({n.split("-")[0] for n in _files(kept)}) == ["initial_state", "table"]
+    assert sorted({n.split("-")[0] for n in _files(kept)}) == ["table"]
 
 
-def test_a_bad_file_is_replaced(kept):
+def _spoiled(good: bytes) -> dict[str, bytes]:
+    """Ways a kept file can be bad: each must be a clean miss (read() is None)."""
+    n = len(_exported.MAGIC)
+    body = good[n + 32:]
+    m = int.from_bytes(body[:4], "little")
+    header = json.loads(body[4:4 + m])
+
+    def sealed(header, payload):  # a file with a good digest around this header and payload
+        h = header if isinstance(header, bytes) else json.dumps(header).encode()
+        b = len(h).to_bytes(4, "little") + h + payload
+        return _exported.MAGIC + hashlib.sha256(b).digest() + b
+
+    flipped = bytearray(good)
+    flipped[len(good) // 2] ^= 0x40  # one bit of the executable
+    return {
+        "not a program": b"not a program",
+        "empty": b"",
+        "truncated": good[: len(good) - 1000],
+        "one bit flipped": bytes(flipped),
+        "another format": b"sixdof_jax kept executable 9\n" + good[n:],
+        "another key": sealed({**header, "key": "0" * 32}, body[4 + m:]),
+        "other outputs": sealed({**header, "n_out": header["n_out"] + 1}, body[4 + m:]),
+        "a header that is not JSON": sealed(b"\xff{", body[4 + m:]),
+        "no executable": sealed(header, b""),
+        "garbage executable": sealed(header, b"\x00" * 4096),
+    }
+
+
+def test_a_bad_file_is_a_clean_miss_and_is_replaced(kept):
     model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
     want = _kept.propagate_case(_case(model, _x0()))
-    (path,) = kept.glob("*.jaxexport")
-    path.write_bytes(b"not a program")
+    (path,) = kept.glob("*" + _exported.SUFFIX)
+    good = path.read_bytes()
+    header = json.loads(good[len(_exported.MAGIC) + 36:].split(b"}")[0] + b"}")
+    dev = jax.devices()[0]
+    assert _exported.read(path, header["key"], header["n_in"], header["n_out"], dev) is not None
+    spoiled = _spoiled(good)
+    for what, bad in spoiled.items():
+        path.write_bytes(bad)
+        assert _exported.read(path, header["key"], header["n_in"], header["n_out"],
+                              dev) is None, what
+    for what in ("one bit flipped", "garbage executable"):  # and a run on each goes on
+        bad = spoiled[what]
+        path.write_bytes(bad)
+        _new_process()
+        _same(_kept.propagate_case(_case(model, _x0())), want)  # compiled again: same numbers
+        assert path.read_bytes() != bad and path.stat().st_size > 10_000, what  # replaced
+        _new_process()
+        _same(_kept.propagate_case(_case(model, _x0())), want)  # and the new file is good
+
+
+def test_a_kept_executable_that_fails_to_run_is_discarded(kept, monkeypatch):
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    want = _kept.propagate_case(_case(model, _x0()))
+    (path,) = kept.glob("*" + _exported.SUFFIX)
     _new_process()
-    _same(_kept.propagate_case(_case(model, _x0())), want)
-    assert path.stat().st_size > 100  # written again
+
+    def broken(self, *leaves):
+        raise RuntimeError("NOT_FOUND: Function fusion.2 not found")
+
+    monkeypatch.setattr(_exported._Runner, "__call__", broken)
+    _same(_kept.propagate_case(_case(model, _x0())), want)  # the library's program instead
+    assert not path.exists() and not _exported._RUNNERS
 
 
 def test_settings_and_shapes_are_part_of_the_key(kept):
@@ -146,12 +200,15 @@ def test_settings_and_shapes_are_part_of_the_key(kept):
     assert len(_files(kept)) == 4
 
 
-def test_the_code_is_part_of_the_key(monkeypatch):
+def test_the_code_the_machine_and_the_options_are_part_of_the_key(monkeypatch):
     args = (np.zeros(3),)
     leaves, tree = jax.tree.flatten(args)
     a = _exported._key("p", {}, tree, leaves)
+    assert _exported._key("p", {}, tree, leaves, {"xla_cpu_use_fusion_emitters": False}) != a
+    monkeypatch.setattr(_exported, "_machine", lambda: "another CPU")
+    b = _exported._key("p", {}, tree, leaves)
     monkeypatch.setattr(_exported, "_source_digest", lambda: "changed")
-    assert _exported._key("p", {}, tree, leaves) != a
+    assert len({a, b, _exported._key("p", {}, tree, leaves)}) == 3
 
 
 def test_a_progress_bar_and_the_off_switch_are_ordinary_calls(kept, monkeypatch, tmp_path):
@@ -222,14 +279,18 @@ def test_a_prepared_table_is_used_and_a_failed_thread_loses_nothing(kept):
 _WARM = """
     import json, sys
     import jax
-    traced = []
+    seen = {"trace": [], "lower": [], "compile": []}
     def listen(event, secs, **kw):
-        if event.endswith("jaxpr_trace_duration"):
-            traced.append(kw.get("fun_name"))
+        for what, name in (("trace", "jaxpr_trace"), ("lower", "jaxpr_to_mlir_module"),
+                           ("compile", "backend_compile")):
+            if event.endswith(name + "_duration"):
+                n = str(kw.get("fun_name"))
+                seen[what].append(n[4:-1] if n.startswith("jit(") else n)
     jax.monitoring.register_event_duration_secs_listener(listen)
     from sixdof_jax.cli import main
     rc = main(["run", "anf_drop", "--out", sys.argv[1]])
-    print(json.dumps({"rc": rc, "traced": sorted(set(traced))}))
+    print(json.dumps({"rc": rc, "scipy": "scipy" in sys.modules,
+                      **{k: sorted(set(v)) for k, v in seen.items()}}))
 """
 
 
@@ -241,24 +302,26 @@ def _sixdof(out, cache, exported="on"):
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["rc"] == 0
-    return got["traced"], (out / "trajectory.csv").read_text()
+    return got, (out / "trajectory.csv").read_text()
 
 
 @pytest.mark.slow
 def test_a_warm_run_traces_none_of_the_librarys_programs(tmp_path):
     cold, csv_cold = _sixdof(tmp_path / "a", tmp_path / "cache")
-    # the first run traces the library's programs to export them (named for their files)
-    assert {"initial_state", "propagate", "table"} <= set(cold), cold
+    # the first run traces and compiles the library's programs to keep them (named for their
+    # files); the initial state is numpy, never a program
+    assert {"propagate", "table"} <= set(cold["trace"]) & set(cold["compile"]), cold
+    assert not {"initial_state", "initial_state_program"} & set(cold["trace"]), cold
     warm, csv_warm = _sixdof(tmp_path / "b", tmp_path / "cache")
-    # a warm run traces only the kept programs' wrappers (a few microseconds each) and the
-    # case file's number conversions; the library's programs are read from their files
-    kept = {n for n in warm if n.startswith("kept_")}
-    assert kept == {"kept_initial_state", "kept_propagate", "kept_table"}, warm
-    assert set(warm) - kept <= {"convert_element_type"}, warm
+    # a warm run reads the executables: it traces, lowers and compiles only the case file's
+    # number conversions, and never imports scipy (jax.export's lowering would)
+    for what in ("trace", "lower", "compile"):
+        assert set(warm[what]) <= {"convert_element_type"}, (what, warm)
+    assert not warm["scipy"]
     assert csv_warm == csv_cold
     # with kept programs off, a warm run traces them again: the check above can fail
     off, csv_off = _sixdof(tmp_path / "c", tmp_path / "cache", exported="off")
-    assert {"run", "initial_state_program", "table_program"} <= set(off), off
+    assert {"run", "table_program"} <= set(off["trace"]), off
     # (the library's programs, compiled with XLA's default emitters: the same to round-off)
     a, b = (np.loadtxt(io.StringIO(c), delimiter=",", skiprows=1) for c in (csv_off, csv_cold))
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
