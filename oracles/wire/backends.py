@@ -15,11 +15,13 @@ step, in order (the step semantics of docs/wire.md); a stateless one is asked ev
 
 from __future__ import annotations
 
-__all__ = ["BACKENDS", "SOLVER_BACKENDS", "make_backend"]
+__all__ = ["BACKENDS", "SOLVER_BACKENDS", "SERIAL_SOLVER_BACKENDS", "make_backend"]
 
-BACKENDS = ("anf", "siad", "lagging", "fun3d")
+BACKENDS = ("anf", "siad", "lagging", "fun3d", "openfoam")
 #: Backends that drive one flow solver: one session at a time, and a project directory.
-SOLVER_BACKENDS = ("fun3d",)
+SOLVER_BACKENDS = ("fun3d", "openfoam")
+#: Solver backends that run as one process (no MPI communicator).
+SERIAL_SOLVER_BACKENDS = ("openfoam",)
 
 
 def make_backend(name: str, project=None, comm=None, **options):
@@ -28,8 +30,9 @@ def make_backend(name: str, project=None, comm=None, **options):
     Arguments:
         name: ``"anf"`` or ``"siad"`` (the stateless surrogates), ``"lagging"`` (the stateful
             test backend, options as for :class:`oracles.lagging.LaggingOracle`) or ``"fun3d"``
-            (FUN3D through its Python API, :class:`oracles.fun3d.served.ServedFun3d`).
-        project: the FUN3D project directory (``fun3d`` only, and required there).
+            (FUN3D through its Python API, :class:`oracles.fun3d.served.ServedFun3d`) or
+            ``"openfoam"`` (an OpenFOAM case, :class:`oracles.openfoam.served.ServedOpenFoam`).
+        project: the solver's project or case directory (``fun3d``, ``openfoam``: required).
         comm: the MPI communicator FUN3D runs on (``fun3d`` only; ``oracles/fun3d/mpi.py``).
         options: keyword options for the backend.
 
@@ -49,8 +52,19 @@ def make_backend(name: str, project=None, comm=None, **options):
             return ServedFun3d(project, comm=comm, **options)
         except TypeError as e:
             raise ValueError(f"backend 'fun3d': {e}") from None
+    if name == "openfoam":
+        if project is None:
+            raise ValueError("backend 'openfoam' needs --project DIR (an OpenFOAM case set up "
+                             "for it, e.g. a copy of oracles/openfoam/case/diamond2d)")
+        if comm is not None:
+            raise ValueError("backend 'openfoam' is one process (OpenFOAM runs as programs "
+                             "on the case): run it without mpiexec")
+        from ..openfoam.served import ServedOpenFoam
+
+        return ServedOpenFoam(project, **options)
     if comm is not None:
-        raise ValueError(f"backend {name!r} is one process: only {', '.join(SOLVER_BACKENDS)} "
+        multi = [b for b in SOLVER_BACKENDS if b not in SERIAL_SOLVER_BACKENDS]
+        raise ValueError(f"backend {name!r} is one process: only {', '.join(multi)} "
                          "runs on several MPI ranks")
     if project is not None:
         raise ValueError(f"backend {name!r} takes no --project (only {', '.join(SOLVER_BACKENDS)} "

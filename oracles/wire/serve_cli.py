@@ -11,7 +11,7 @@ import threading
 from pathlib import Path
 
 from ..fun3d import communicator, mpi
-from .backends import BACKENDS, SOLVER_BACKENDS, make_backend
+from .backends import BACKENDS, SERIAL_SOLVER_BACKENDS, SOLVER_BACKENDS, make_backend
 from .server import OracleServer, is_loopback
 
 __all__ = ["add_arguments", "read_token", "run", "main"]
@@ -39,7 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="use a token file that others can read or write on a public bind")
     p.add_argument("--checkpoint-dir", type=Path, help="directory for checkpoints")
     p.add_argument("--project", type=Path, metavar="DIR",
-                   help="the flow solver's project directory (--oracle fun3d: required; "
+                   help="the flow solver's project directory (--oracle fun3d, openfoam: "
+                        "required; "
                         "checkpoints default to DIR/wire_checkpoints)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a backend option (VALUE parsed as JSON if it can be), repeatable")
@@ -126,7 +127,7 @@ def run(args) -> int:
               file=sys.stderr)
         return 2
     comm = None
-    if args.oracle in SOLVER_BACKENDS:
+    if args.oracle in SOLVER_BACKENDS and args.oracle not in SERIAL_SOLVER_BACKENDS:
         try:
             comm = communicator.world()  # None: one process (no mpiexec, -n 1, or no mpi4py)
         except RuntimeError as e:
@@ -135,7 +136,8 @@ def run(args) -> int:
     elif (launched_size := communicator.launched_size()) not in (None, 1):
         print(f"error: --oracle {args.oracle} is one process, but this is one of "
               f"{launched_size} MPI ranks: run it without mpiexec (only "
-              f"{', '.join(SOLVER_BACKENDS)} runs on several ranks)", file=sys.stderr)
+              f"{', '.join(b for b in SOLVER_BACKENDS if b not in SERIAL_SOLVER_BACKENDS)} "
+              "runs on several ranks)", file=sys.stderr)
         return 2
 
     def make():

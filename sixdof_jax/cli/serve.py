@@ -1,4 +1,4 @@
-"""``sixdof serve --oracle anf|siad|lagging|fun3d [--project DIR]``: serve an oracle over the wire protocol.
+"""``sixdof serve --oracle anf|siad|lagging|fun3d|openfoam [--project DIR]``: serve an oracle.
 
 The same server as ``python -m oracles.wire.server`` (which needs no JAX): loopback by
 default, a token required for any other address (docs/wire.md).
