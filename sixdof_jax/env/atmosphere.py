@@ -227,6 +227,8 @@ def air_state(atm: Atmosphere, h_m) -> AirState:
     """
     require_x64()
     h_m = f64(h_m)
+    if callable(atm):  # a model object of its own (env/atmosphere_table.py: TableAtmosphere)
+        return atm(h_m)
     R = atm.R_J_kgK
     if atm.model == "us76":
         p, T = _us76_p_T(h_m, R)

@@ -27,6 +27,8 @@ from sixdof_jax.core.model import Model
 from sixdof_jax.core.state import State
 from sixdof_jax.io import builders
 from sixdof_jax.io import coupling as _coupling
+from sixdof_jax.io import datafiles as _datafiles
+from sixdof_jax.io import decks as _decks, profiles as _profiles  # noqa: F401 (model = "table")
 from sixdof_jax.io.reader import CaseError, Table, hint, typename
 
 __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_path",
@@ -204,6 +206,7 @@ def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
         if not isinstance(v, dict):
             raise CaseError(f"{source}: [{t}] must be a table, got {typename(v)}")
         tables[t] = Table(source, t, v)
+    _datafiles.CASE_DIR.set(None if path is None else str(Path(path).parent))  # data files
 
     vehicle = builders.vehicle(_resolve_vehicle(tables["vehicle"], path))
     planet = builders.build("planet", tables["planet"])
