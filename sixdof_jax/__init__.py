@@ -18,81 +18,84 @@ switch on, before creating arrays::
 
     jax.config.update("jax_enable_x64", True)
 
-The entry points raise a clear error when it is off. :mod:`sixdof_jax.config` holds the one
+The entry points raise a clear error when it is off. The names below are imported on first use
+(``sj.propagate`` imports the propagator, not the CFD driver), so a program pays only for what
+it uses. :mod:`sixdof_jax.config` holds the one
 optional speed setting, XLA:CPU's small-loop threshold, to be chosen before JAX starts
 (``sixdof_jax.config.small_loops()``; the ``sixdof`` command sets it itself).
 """
 
 __version__ = "0.1.0"
 
+import importlib
+import importlib.util
+
 from sixdof_jax import config  # sj.config.small_loops(), before JAX starts
 
-from sixdof_jax._pytree import replace
-from sixdof_jax.aero import (
-    Aeroballistic,
-    BodyCoefficients,
-    Callback,
-    DampingDerivatives,
-    DragCoefficient,
-    NoAero,
-    Sum,
-    Surrogate,
-)
-from sixdof_jax.batch import propagate_batch
-from sixdof_jax.env.frames import CFDPose, FrameReference, cfd_pose, make_reference
-from sixdof_jax.core.errors import PropagationError
-from sixdof_jax.core.events import (
-    COMPLETED,
-    EVENTS,
-    FINAL_TIME,
-    GROUND_IMPACT,
-    NONFINITE,
-    ORACLE_FAILED,
-    Event,
-)
-from sixdof_jax.core.integrate import Trajectory, propagate
-from sixdof_jax.core.progress import TqdmProgress
-from sixdof_jax.core.rk4 import rk4_step
-from sixdof_jax.core.model import Model
-from sixdof_jax.core.state import State
-from sixdof_jax.env.kinematics import euler_rel, geodetic, initial_state
-from sixdof_jax.core.vehicle import BurningVehicle, Vehicle
-from sixdof_jax.env.atmosphere import Atmosphere
-from sixdof_jax.env.planet import Planet
-from sixdof_jax.env.wind import LinearShearWind, NoWind, ProfileWind, SteadyWind
-from sixdof_jax.io import (Case, CaseError, list_cases, load_case, parse_case,
-                           run_case)
+#: the facade's names -> (module, attribute), imported on first use (PEP 562): a command that
+#: needs only part of the package (``sixdof run``) does not pay for importing all of it
+_LAZY: dict[str, tuple[str, str]] = {}
+
+
+def _names(module: str, *names: str, **aliases: str) -> list[str]:
+    """Register ``names`` (and ``alias=attribute``) of ``module`` as the facade's."""
+    _LAZY.update({n: (module, n) for n in names})
+    _LAZY.update({a: (module, n) for a, n in aliases.items()})
+    return [*names, *aliases]
+
 
 __all__ = [
     # propagate
-    "propagate", "propagate_batch", "rk4_step", "Trajectory", "PropagationError",
-    "TqdmProgress", "Event", "EVENTS", "COMPLETED", "GROUND_IMPACT", "FINAL_TIME", "NONFINITE",
-    "ORACLE_FAILED",
+    *_names("sixdof_jax.core.integrate", "propagate", "Trajectory"),
+    *_names("sixdof_jax.batch", "propagate_batch"),
+    *_names("sixdof_jax.core.rk4", "rk4_step"),
+    *_names("sixdof_jax.core.errors", "PropagationError"),
+    *_names("sixdof_jax.core.progress", "TqdmProgress"),
+    *_names("sixdof_jax.core.events", "Event", "EVENTS", "COMPLETED", "GROUND_IMPACT",
+            "FINAL_TIME", "NONFINITE", "ORACLE_FAILED"),
     # model and state
-    "Model", "State", "Vehicle", "BurningVehicle", "Planet", "Atmosphere",
-    "NoWind", "SteadyWind", "LinearShearWind", "ProfileWind",
-    "initial_state", "geodetic", "euler_rel", "replace",
+    *_names("sixdof_jax.core.model", "Model"),
+    *_names("sixdof_jax.core.state", "State"),
+    *_names("sixdof_jax.core.vehicle", "Vehicle", "BurningVehicle"),
+    *_names("sixdof_jax.env.planet", "Planet"),
+    *_names("sixdof_jax.env.atmosphere", "Atmosphere"),
+    *_names("sixdof_jax.env.wind", "NoWind", "SteadyWind", "LinearShearWind", "ProfileWind"),
+    *_names("sixdof_jax.env.kinematics", "initial_state", "geodetic", "euler_rel"),
+    *_names("sixdof_jax._pytree", "replace"),
     # aero
-    "NoAero", "BodyCoefficients", "DragCoefficient", "DampingDerivatives", "Sum", "Surrogate",
-    "Callback", "Aeroballistic",
+    *_names("sixdof_jax.aero", "NoAero", "BodyCoefficients", "DragCoefficient",
+            "DampingDerivatives", "Sum", "Surrogate", "Callback", "Aeroballistic"),
     # CFD frame chain
-    "make_reference", "cfd_pose", "FrameReference", "CFDPose",
+    *_names("sixdof_jax.env.frames", "make_reference", "cfd_pose", "FrameReference", "CFDPose"),
     # case files
-    "load_case", "run_case", "parse_case", "list_cases", "Case", "CaseError",
+    *_names("sixdof_jax.io", "load_case", "run_case", "parse_case", "list_cases", "Case",
+            "CaseError"),
 ]
 
 # the oracle over a socket (docs/wire.md)
-from sixdof_jax.aero.callback import OracleError, oracle_errors
-from sixdof_jax.aero.remote import RemoteOracle
-from sixdof_jax.cfd.runlog import run_coupled
-
-__all__ += ["oracle_errors", "OracleError", "RemoteOracle", "run_coupled"]
+__all__ += [*_names("sixdof_jax.aero.callback", "oracle_errors", "OracleError"),
+            *_names("sixdof_jax.aero.remote", "RemoteOracle"),
+            *_names("sixdof_jax.cfd.runlog", "run_coupled")]
 
 # CFD in the loop: coupled driver (substeps, jets, startup history), jets, jet interaction
-from sixdof_jax.aero.jet_interaction import JetInteraction
-from sixdof_jax.cfd.coupled import Coupling, propagate_coupled
-from sixdof_jax.cfd.jets import Jets, Schedule
-from sixdof_jax.cfd.startup import history as startup_history
+__all__ += [*_names("sixdof_jax.cfd.coupled", "propagate_coupled", "Coupling"),
+            *_names("sixdof_jax.cfd.jets", "Jets", "Schedule"),
+            *_names("sixdof_jax.aero.jet_interaction", "JetInteraction"),
+            *_names("sixdof_jax.cfd.startup", startup_history="history")]
 
-__all__ += ["propagate_coupled", "Coupling", "Jets", "Schedule", "JetInteraction",
-            "startup_history"]
+
+def __getattr__(name: str):
+    """A facade name or a subpackage (``sj.io``), imported on first use."""
+    if name in _LAZY:
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(module), attr)
+    elif not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}"):
+        value = importlib.import_module(f"{__name__}.{name}")
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -35,12 +35,17 @@ COMMANDS = {
 }
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The command line's parser; for ``argv`` that starts with a command's name, only that
+    command's (the others' modules are not imported: ``sixdof run`` does not load the oracle
+    server's)."""
     p = argparse.ArgumentParser(
         prog="sixdof", description="Six-degree-of-freedom trajectory propagation from case files.")
     sub = p.add_subparsers(dest="command", required=True, metavar="{" + ",".join(COMMANDS) + "}")
-    for name, module in COMMANDS.items():
-        importlib.import_module(module).add_parser(sub)
+    argv = sys.argv[1:] if argv is None else argv
+    names = argv[:1] if argv[:1] and argv[0] in COMMANDS else list(COMMANDS)
+    for name in names:
+        importlib.import_module(COMMANDS[name]).add_parser(sub)
     return p
 
 
@@ -59,7 +64,7 @@ def _start_jax() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``sixdof`` console script; returns the exit status."""
-    args = _parser().parse_args(argv)
+    args = _parser(argv).parse_args(argv)
     try:
         _start_jax()
     except ValueError as e:  # a bad SIXDOF_JAX_SMALL_LOOP_BYTES
