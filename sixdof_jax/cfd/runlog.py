@@ -205,8 +205,10 @@ def run_coupled(model, x0: State, run_dir, *, dt: float, n_steps: int, chunk_ste
         n = min(chunk_steps, n_steps - k)
         oracle.step_offset = k
         clear_oracle_errors(model)
+        # the chunk's final state is the next chunk's first step: asked here (and answered
+        # from the server's cache there), except after the last chunk (a wasted advance)
         tr = propagate(model, x, dt=dt, n_steps=n, t0=t, scheme=scheme, t_final=t_final,
-                       stop_alt_m=stop_alt_m)
+                       stop_alt_m=stop_alt_m, final_aero=True if k + n < n_steps else None)
         tr = jax.device_get(tr)
         n_acc = int(tr.n_steps)
         diags = getattr(oracle, "diagnostics", {})

@@ -78,10 +78,13 @@ def main(args) -> int:
         errors = list(traj.oracle_errors)
     jax.block_until_ready(traj)
     wall = time.perf_counter() - wall0
-    table = _kept.trajectory_table(traj, case.model)
+    table = event = _kept.trajectory_table(traj, case.model)
+    if outputs.ends_at_ground(traj):  # the last row: the impact point (the same program)
+        event = _kept.trajectory_table(outputs.event_trajectory(traj), case.model)
+        table = outputs.append_rows(table, event)
     summ = outputs.summary(traj, case.model, name=case.name, description=case.description,
-                           wall_time_s=wall, table=table, dt_s=case.dt, scheme=case.scheme,
-                           case_file=case.path)
+                           wall_time_s=wall, table=table, event_table=event, dt_s=case.dt,
+                           scheme=case.scheme, case_file=case.path)
     try:
         written = [outputs.write_csv(args.out / "trajectory.csv", table),
                    outputs.write_summary(args.out / "summary.json", summ)]

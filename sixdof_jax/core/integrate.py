@@ -26,7 +26,8 @@ import numpy as np
 from sixdof_jax._checks import all_concrete, is_concrete
 from sixdof_jax._config import require_x64
 from sixdof_jax._pytree import pytree_dataclass, static
-from sixdof_jax.aero.base import STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult
+from sixdof_jax.aero.base import (STATUS_FAILED, STATUS_OK, STATUS_OUT_OF_RANGE, AeroResult,
+                                  stateful_oracles)
 from sixdof_jax.aero.callback import clear_oracle_errors, oracle_errors
 from sixdof_jax.core.eom import aero_coefficients
 from sixdof_jax.core.errors import PropagationError
@@ -106,7 +107,13 @@ class Settings(NamedTuple):
     arithmetic, :mod:`sixdof_jax.core.rk4`). ``refine``: refine a ground crossing inside the
     program; a caller that runs :func:`~sixdof_jax.core.impact.refine_impact` itself, only
     after an impact, turns it off and receives ``(trajectory, x_hit)``. ``progress``: an object
-    with ``update(n)`` (:mod:`sixdof_jax.core.progress`), or None.
+    with ``update(n)`` (:mod:`sixdof_jax.core.progress`), or None. ``reduce``: None, or a
+    reduction carried in the step loop (static; hashable): an object with ``init(model, x0,
+    t0) -> acc`` and ``update(acc, model, x, t, valid) -> acc``, given the state at the start
+    of every ``reduce_every``-th step (``valid``: the run had not ended there) and the final
+    state (valid): the samples a run with ``save_every = reduce_every`` saves, so the result
+    is that of the same reduction over them, without saving them (``save_every`` must be a
+    multiple of ``reduce_every``). :func:`run` then returns ``(its result, acc)``.
     """
 
     n_steps: int
@@ -118,6 +125,8 @@ class Settings(NamedTuple):
     rolled: bool = True
     refine: bool = True
     progress: Any = None
+    reduce: Any = None
+    reduce_every: int = 1
 
 
 class RunState(NamedTuple):
@@ -183,10 +192,15 @@ def _scan_keep_first(step, carry, n, y0):
 
 
 @functools.partial(jax.jit, static_argnames=("settings",))
-def run(model, x0: State, dt, t0, t_final, stop_alt_m, *, settings: Settings):
+def run(model, x0: State, dt, t0, t_final, stop_alt_m, final_aero=True, *,
+        settings: Settings):
     """The compiled propagation (the one runner of ``propagate`` and ``propagate_batch``).
 
     ``t_final`` and ``stop_alt_m`` are read only where ``settings`` says they exist.
+    ``final_aero`` (a bool, may be traced): ask the aero model for the coefficients at the
+    final state (``C[-1]``, one more oracle call, at step ``n``); False: ``C[-1]`` is NaN
+    (:func:`prepare` passes False for a stateful oracle, which that call would advance once
+    more than the run needs).
     Returns a :class:`Trajectory`, or ``(trajectory, x_hit)`` with ``settings.refine`` off
     and a ground stop (``x_hit``: the rejected state past the ground, for
     :func:`~sixdof_jax.core.impact.refine_impact`).
@@ -228,11 +242,32 @@ def run(model, x0: State, dt, t0, t_final, stop_alt_m, *, settings: Settings):
             jax.debug.callback(lambda _: s.progress.update(1), k, ordered=True)
         return carry, (unflat(y), t, res0.C, res0.status, ~rs.done)
 
+    def reduce_block(carry, k):
+        # settings.reduce: the reduction at every reduce_every-th step's start, in the loop
+        c, acc = carry
+        y, t, rs = c[0], c[1], c[2]
+
+        def part(ca):
+            c, acc = ca
+            acc = s.reduce.update(acc, model, unflat(c[0]), c[1], ~c[2].done)
+            c, res0 = _scan_keep_first(one_step, c, s.reduce_every,
+                                       batched_like(c[1], _no_aero()))
+            return (c, acc), res0
+
+        (c, acc), res0 = _scan_keep_first(part, (c, acc), s.save_every // s.reduce_every,
+                                          batched_like(t, _no_aero()))
+        return (c, acc), (unflat(y), t, res0.C, res0.status, ~rs.done)
+
     a_init = altitude(model, x0, t0) if s.ground_stop else jnp.asarray(0.0)
     y0 = flat(x0)
     carry0 = (y0, *batched_like(y0[0], (t0, RunState.start(t0), a_init)), y0)
-    carry, (xs, ts, Cs, sts, valid) = jax.lax.scan(block, carry0,
+    body = block
+    if s.reduce is not None:
+        body, carry0 = reduce_block, (carry0, batched_like(y0[0], s.reduce.init(model, x0, t0)))
+    carry, (xs, ts, Cs, sts, valid) = jax.lax.scan(body, carry0,
                                                    jnp.arange(s.n_steps // s.save_every))
+    if s.reduce is not None:
+        carry, acc = carry
     y_end, t_end, rs, _, y_hit = carry
     x_end, x_hit = unflat(y_end), unflat(y_hit)
     t_event, x_event = rs.t_event, x_end
@@ -240,15 +275,21 @@ def run(model, x0: State, dt, t0, t_final, stop_alt_m, *, settings: Settings):
         t_event, x_event = refine_impact(model.planet, x_end, t_end, x_hit, t_event,
                                          rs.status, stop_alt_m)
     # coefficients at the final state: one more oracle call, for step n (a CFD oracle
-    # advances its flow once more, to t_end, to answer it)
-    res_end, _ = aero_coefficients(model, x_end, t_end, rs.n, dt)
+    # advances its flow once more, to t_end, to answer it: not asked unless final_aero)
+    res_end = jax.lax.cond(
+        jnp.asarray(final_aero, bool),
+        lambda: aero_coefficients(model, x_end, t_end, rs.n, dt)[0],
+        lambda: AeroResult(jnp.full_like(Cs[-1], jnp.nan), jnp.asarray(STATUS_OK, jnp.int32)))
     cat = lambda a, b: jnp.concatenate([a, b[None]])  # noqa: E731
     traj = Trajectory(
         t=cat(ts, t_end), x=jax.tree.map(cat, xs, x_end), C=cat(Cs, res_end.C),
         aero_status=cat(sts, res_end.status), valid=cat(valid, jnp.asarray(True)),
         status=rs.status, t_event=jnp.where(rs.done, t_event, t_end), t_end=t_end,
         x_end=x_end, n_steps=rs.n, n_out_of_range=rs.n_out_of_range, x_event=x_event)
-    return (traj, x_hit) if s.ground_stop and not s.refine else traj
+    out = (traj, x_hit) if s.ground_stop and not s.refine else traj
+    if s.reduce is not None:  # the final state: the last saved sample, always valid
+        return out, s.reduce.update(acc, model, x_end, t_end, jnp.asarray(True))
+    return out
 
 
 #: the most steps of one run: the step counter (``RunState.n``, the oracle's step) is int32
@@ -323,10 +364,11 @@ def propagate(
     t0=0.0,
     scheme: str = "frozen",
     t_final=None,
-    stop_alt_m=0.0,
+    stop_alt_m="auto",
     freeze: str = "coefficients",
     progress=None,
     throw: bool = False,
+    final_aero=None,
 ) -> Trajectory:
     """Propagate one vehicle with fixed-step RK4 inside ``jit``.
 
@@ -344,9 +386,11 @@ def propagate(
         scheme: ``"frozen"`` (paper: aero once per step) or ``"standard"`` RK4 (static).
         t_final: stop at this time [s]; the last step is shortened to land on it. ``None``:
             run ``n_steps``.
-        stop_alt_m: stop at ground impact when the geodetic altitude falls below this [m]
-            (default 0: sea level; a run that starts there going down ends at its first
-            step, so pass a case's own ``stop_alt_m``); ``None`` disables the check.
+        stop_alt_m: stop at ground impact when the geodetic altitude falls below this [m];
+            ``None`` disables the check. The default, ``"auto"``, is what the start implies:
+            0 m (sea level, the ground plane) for a start above 0 m, and no ground stop for
+            a start at or below 0 m (a range shot fired at ground level would otherwise end
+            as a ground impact after zero steps); a case's own ``stop_alt_m`` is a number.
         freeze: what a frozen step holds (static): ``"coefficients"`` or ``"loads"``
             (:mod:`sixdof_jax.core.rk4`).
         progress: ``True`` for a tqdm bar, or an object with ``start(total)``, ``update(n)``
@@ -355,6 +399,9 @@ def propagate(
             is driven each time the program runs). ``None``/``False``: none.
         throw: raise :class:`~sixdof_jax.core.errors.PropagationError` when the run ends early
             (a non-finite state or a failed oracle) instead of returning it as data.
+        final_aero: ask the aero model for the coefficients at the final state (``C[-1]``).
+            ``None`` (default): yes, unless the aero tree holds a stateful oracle, which the
+            call would advance once more than the ``n_steps`` it needs; then ``C[-1]`` is NaN.
 
     Returns:
         A :class:`Trajectory`.
@@ -369,7 +416,7 @@ def propagate(
     """
     args, settings = prepare(model, x0, dt=dt, n_steps=n_steps, save_every=save_every, t0=t0,
                              scheme=scheme, t_final=t_final, stop_alt_m=stop_alt_m,
-                             freeze=freeze, progress=progress)
+                             freeze=freeze, progress=progress, final_aero=final_aero)
     clear_oracle_errors(model.aero)  # this run's failures go on its trajectory
     bar, total = settings.progress, n_steps // save_every
     if bar is not None and not all_concrete(args):
@@ -392,8 +439,9 @@ def propagate(
 
 
 def prepare(model, x0: State, *, dt, n_steps: int, save_every: int = 1, t0=0.0,
-            scheme: str = "frozen", t_final=None, stop_alt_m=0.0, freeze: str = "coefficients",
-            progress=None) -> tuple[tuple, Settings]:
+            scheme: str = "frozen", t_final=None, stop_alt_m="auto",
+            freeze: str = "coefficients", progress=None,
+            final_aero=None) -> tuple[tuple, Settings]:
     """:func:`propagate`'s arguments checked: ``(args, settings)`` for
     ``run(*args, settings=settings)`` (the command line runs that through a kept program).
 
@@ -406,7 +454,26 @@ def prepare(model, x0: State, *, dt, n_steps: int, save_every: int = 1, t0=0.0,
     _check_x0(x0)
     if all_concrete((model, x0, dt)):  # on values: refuse a run whose samples cannot fit
         check_saved_size(n_steps, save_every, sample_bytes(x0))
+    if final_aero is None:
+        final_aero = not stateful_oracles(model.aero)
     settings = Settings(n_steps=int(n_steps), save_every=int(save_every), scheme=scheme,
                         freeze=freeze, ground_stop=stop_alt_m is not None,
                         has_t_final=t_final is not None, progress=as_progress(progress))
-    return (model, x0, dt, t0, t_final, stop_alt_m), settings
+    return (model, x0, dt, t0, t_final, _stop_level(model, x0, t0, stop_alt_m),
+            jnp.asarray(final_aero, bool)), settings
+
+
+#: the ground-stop level of ``stop_alt_m="auto"`` for a start at or below 0 m: never reached
+_NO_STOP_M = -1.0e30
+
+
+def _stop_level(model, x0: State, t0, stop_alt_m):
+    """The stop altitude ``run`` is given: ``stop_alt_m`` itself, or for ``"auto"`` 0 m where
+    the start is above 0 m and a level never reached where it is not (works traced: each
+    member of a vmapped batch by its own start)."""
+    if not isinstance(stop_alt_m, str):
+        return stop_alt_m
+    if stop_alt_m != "auto":
+        raise ValueError(f"stop_alt_m must be a height [m], None or 'auto', got {stop_alt_m!r}")
+    a0 = altitude(model, x0, jnp.asarray(t0, dtype=float))
+    return jnp.where(a0 > 0.0, 0.0, _NO_STOP_M)
