@@ -369,7 +369,8 @@ def test_t_final_sets_n_steps():
     ({"planet.model": "wgs-84"}, r"\[planet\] model: 'wgs-84' is not one of 'wgs84', "
                                  r"'sphere', 'flat', 'pseudo_flat' \(did you mean 'wgs84'\?\)"),
     ({"atmosphere.model": "US76"}, r"\[atmosphere\] model: 'US76' is not one of 'us76', "
-                                   r"'constant', 'exponential' \(did you mean 'us76'\?\)"),
+                                   r"'constant', 'exponential', 'table' \(did you mean "
+                                   r"'us76'\?\)"),
     ({"wind.model": "shear"}, r"\[wind\] model: 'shear' is not one of 'none', 'steady', "
                               r"'linear_shear', 'profile'"),
     ({"aero.model": "drags"}, r"\[aero\] model: 'drags' is not one of .*'drag'.* \(did you "
