@@ -2,7 +2,9 @@
 
 In body axes, with the inertial velocity ``v_B`` and inertial rates ``ω_B`` (paper section II):
 
-* (1) ``v̇_B = (F_B − ṁ v_B)/m − ω_B × v_B``, ``F_B`` = aero + gravity ``m R_BI g_I``;
+* (1) ``v̇_B = (F_B − ṁ v_B)/m − ω_B × v_B``, ``F_B`` = aero + gravity ``m R_BI g_I``; a
+  vehicle with a motor (:mod:`sixdof_jax.core.propulsion`) adds its thrust to ``F_B`` (and
+  its moment to ``M_B``) instead of the ``−ṁ v_B`` term, which the thrust already holds;
 * (2) ``ṙ_I = R_IB v_B``;
 * (3) ``ω̇_B = I_B⁻¹ (M_B − ω_B × (I_B ω_B) − İ_B ω_B)``;
 * (4) Euler-angle rates, or ``q̇_IB = ½ q_IB ⊗ [0, ω_B]`` for the default quaternion state.
@@ -99,11 +101,17 @@ def state_derivative(model, x: State, t, C, ad: AirData | None = None,
     # (1), gravity as a body force m g (R_BI g_I = R_IB^T g_I); ṁ and İ vanish after
     # burnout (BurningVehicle.mass_rate / inertia_rate)
     F_B = F_aero_B - veh.mass_rate(t) * x.v_B if veh.burns else F_aero_B
+    M_T = None
+    if hasattr(veh, "thrust_loads"):  # a motor: the thrust is the exhaust's force, so (1)
+        F_T, M_T = veh.thrust_loads(t, ad)  # has no -ṁ v term (core/propulsion.py)
+        F_B = F_aero_B + F_T
     v_dot = F_B / m + _gravity_B(model.planet, x, g_I) - jnp.cross(w, x.v_B)
     # (2): R_IB v_B, which air_data has already formed
     r_dot = ad.v_I
     # (3); a solve rather than an explicit inverse
     M_B = M_aero_B - jnp.cross(w, _Ivec(I_B, w))
+    if M_T is not None:
+        M_B = M_B + M_T
     if veh.burns:  # the vehicle's type: no İ_B term to form otherwise
         M_B = M_B - matvec(veh.inertia_rate(t), w)
     w_dot = _solve3(I_B, M_B)

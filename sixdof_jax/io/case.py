@@ -29,6 +29,7 @@ from sixdof_jax.io import builders
 from sixdof_jax.io import coupling as _coupling
 from sixdof_jax.io import datafiles as _datafiles
 from sixdof_jax.io import decks as _decks, profiles as _profiles  # noqa: F401 (model = "table")
+from sixdof_jax.io import thrust as _thrust
 from sixdof_jax.io.reader import CaseError, Table, hint, typename
 
 __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_path",
@@ -37,7 +38,8 @@ __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_pa
 TABLES = ("vehicle", "planet", "atmosphere", "wind", "aero", "initial", "integration",
           "dispersions",  # [dispersions]: read by sixdof_jax.batch.dispersions (Monte Carlo)
           "fit",  # [fit]: sixdof_jax/estimate/config.py (ignored by runs)
-          "coupling", "startup")  # the coupled driver: sixdof_jax/io/coupling.py
+          "coupling", "startup",  # the coupled driver: sixdof_jax/io/coupling.py
+          "thrust")  # a motor: sixdof_jax/io/thrust.py
 
 
 class Case(NamedTuple):
@@ -208,12 +210,15 @@ def parse_case(data: dict, *, name: str = "case", source: str = "<case>",
         tables[t] = Table(source, t, v)
     _datafiles.CASE_DIR.set(None if path is None else str(Path(path).parent))  # data files
 
-    vehicle = builders.vehicle(_resolve_vehicle(tables["vehicle"], path))
+    vt = _resolve_vehicle(tables["vehicle"], path)
+    vehicle = builders.vehicle(vt) if "thrust" not in data else None  # else after [integration]
     planet = builders.build("planet", tables["planet"])
     atmosphere = builders.build("atmosphere", tables["atmosphere"])
     wind = builders.build("wind", tables["wind"])
     aero, rates = builders.aero(tables["aero"])
     integ = builders.integration(tables["integration"])
+    if "thrust" in data:  # the vehicle with its motor (ignition defaults to t0_s)
+        vehicle = _thrust.propelled_vehicle(tables["thrust"], vt, t0=integ["t0"], case_file=path)
     model = Model(vehicle=vehicle, planet=planet, atmosphere=atmosphere, wind=wind, aero=aero,
                   rates=rates)
     x0 = builders.initial(tables["initial"], planet, integ, make_state=initial_state)
