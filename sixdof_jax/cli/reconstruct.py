@@ -15,7 +15,9 @@ def add_parser(sub) -> None:
         description="Fit a case's [fit] parameters to one or more shots' station CSV files "
                     "and write fit.json, residuals.csv and residuals.png.")
     r.add_argument("case", help="a reconstruction case file (.toml) with a [fit] table")
-    r.add_argument("data", nargs="+", type=Path, help="station CSV file(s), one per shot")
+    r.add_argument("data", nargs="+", type=Path,
+                   help="station CSV file(s), one per shot, or the names of shipped ones "
+                        "(sixdof cases --long lists them)")
     r.add_argument("--out", required=True, type=Path, metavar="DIR",
                    help="output directory (created if missing)")
     r.add_argument("--no-plot", action="store_true", help="skip residuals.png")
@@ -38,7 +40,9 @@ def main(args) -> int:
         if case.is_coupled:  # the fit runs the plain propagator: refuse rather than ignore
             raise CaseError(f"case {case.name!r} has [coupling]/[startup] (the coupled "
                             f"driver); sixdof reconstruct fits with the plain propagator only")
-        shots = [read_range_csv(p) for p in args.data]
+        from sixdof_jax.cli._shipped import range_path
+
+        shots = [read_range_csv(range_path(p)) for p in args.data]  # or shipped names
     except (CaseError, RangeDataError, FitError, ParameterError) as e:
         _err(str(e))
         return 2
