@@ -72,6 +72,7 @@ def _pad(tree, axes, n_pad):
 
 
 def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chunk_size=None,
+                    reduce=None, reduce_every: int | None = None,
                     **propagate_kwargs) -> Trajectory:
     """Propagate a batch of trajectories.
 
@@ -87,11 +88,17 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
             chunks of this many trajectories (rounded up to a multiple of the number of
             devices), one compiled program reused for every chunk, so that the working memory
             is that of one chunk (the last chunk is padded). The results are the same.
+        reduce, reduce_every: a reduction carried in the step loop
+            (:class:`~sixdof_jax.core.integrate.Settings`: ``init`` and ``update``, evaluated
+            at the start of every ``reduce_every``-th step and at the final state, default
+            ``reduce_every = save_every``); ``save_every`` must be a multiple of it. With
+            ``save_every = n_steps`` only the start and the end are saved.
         **propagate_kwargs: as for :func:`~sixdof_jax.core.integrate.propagate` (``dt``,
             ``n_steps``, ...). Array-valued ones are shared by the batch.
 
     Returns:
-        A :class:`~sixdof_jax.core.integrate.Trajectory` whose leaves have a leading batch axis.
+        A :class:`~sixdof_jax.core.integrate.Trajectory` whose leaves have a leading batch axis;
+        with ``reduce``, ``(trajectory, reduced)`` (the reduction's result, batched).
 
     Raises:
         ValueError: when no leaf is batched, batch sizes disagree, an axis other than
@@ -141,6 +148,13 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
                         freeze=kw.pop("freeze", "coefficients"),
                         ground_stop=stop_alt_m is not None, has_t_final=t_final is not None,
                         rolled=False, refine=False)
+    if reduce is not None:
+        every = settings.save_every if reduce_every is None else reduce_every
+        if isinstance(every, bool) or not (isinstance(every, (int, np.integer)) and every > 0
+                                           and settings.save_every % every == 0):
+            raise ValueError(f"reduce_every must be a positive int dividing save_every="
+                             f"{settings.save_every}, got {reduce_every!r}")
+        settings = settings._replace(reduce=reduce, reduce_every=int(every))
     dynamic = dict(dt=kw.pop("dt"), t0=kw.pop("t0", 0.0), t_final=t_final, stop_alt_m=stop_alt_m)
     devices = tuple(jax.devices() if devices is None else devices)
     nd = len(devices)
@@ -162,13 +176,17 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     clear_oracle_errors(model.aero)  # this batch's failures go on its trajectory
 
     def part(m, x):
-        out = fn(m, x, dynamic)
-        if level is None:
-            return out
-        traj, x_hit = out
-        if concrete and not any_ground_impact(traj.status):
-            return traj
-        return refine(m, traj, x_hit, level)
+        dyn = dynamic
+        if concrete:  # inputs committed to one device (a kept program's outputs): to the mesh
+            m, x, dyn = _placed((m, x, dynamic), (m_axes, x_axes, None), devices)
+        out = fn(m, x, dyn)
+        if reduce is not None:
+            out, acc = out
+        if level is not None:
+            traj, x_hit = out
+            out = traj if concrete and not any_ground_impact(traj.status) else refine(
+                m, traj, x_hit, level)
+        return out if reduce is None else (out, acc)
 
     if chunk == B + n_pad:
         out = part(model, x0)
@@ -177,7 +195,28 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
                  for i in range(0, B + n_pad, chunk)]
         out = jax.tree.map(lambda *v: jnp.concatenate(v), *parts)
     out = jax.tree.map(lambda v: v[:B], out) if n_pad else out
+    if reduce is not None:
+        return finish(out[0], model, throw=throw), out[1]
     return finish(out, model, throw=throw)
+
+
+def _placed(trees, axes, devices):
+    """``trees`` on ``devices``: the batched leaves (axis 0) split over them, the others
+    replicated, as the compiled program takes them (on one device: on that device). A leaf
+    committed to another device (an output of a program run there) would be refused."""
+    if len(devices) == 1:
+        return jax.device_put(trees, devices[0])
+    from jax.sharding import NamedSharding
+
+    mesh = Mesh(np.array(devices), ("batch",))
+    split, rep = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
+    out = []
+    for tree, ax in zip(trees, axes):
+        flat = jax.tree.leaves(tree)
+        ax = [None] * len(flat) if ax is None else ax
+        out.append(_unflatten_like(tree, [jax.device_put(v, split if a == 0 else rep)
+                                          for v, a in zip(flat, ax)]))
+    return tuple(out)
 
 
 def _take(tree, axes, i, n):

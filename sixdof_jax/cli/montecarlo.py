@@ -6,10 +6,18 @@ The dispersions are the case file's ``[dispersions]`` table (``docs/montecarlo.m
 ``DIR/histograms.png``. Exit status: 0 when every sample ended normally, 1 when some samples
 were flagged bad (the outputs are still written) or the outputs cannot be written, 2 for a bad
 command line, case file or ``[dispersions]`` table.
+
+Speed (``docs/montecarlo.md``, "Speed"): the command uses every core, one XLA host device per
+core (``--devices N`` to choose; set before JAX starts its backend, so only where it has not
+started yet: when ``main`` is called from a program that already uses JAX, the first N of its
+devices are used), JAX's persistent compilation cache (``--no-cache`` to skip it;
+``SIXDOF_JAX_CACHE`` chooses the directory), and saves no trajectory unless
+``--save-every K`` asks (the outcomes are reduced in the step loop).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -36,6 +44,14 @@ def add_parser(sub) -> None:
                    help="run the chunks on this Dask distributed scheduler")
     r.add_argument("--probabilities", type=float, nargs="+", default=[0.5, 0.9, 0.99],
                    metavar="P", help="probabilities of the footprint ellipses")
+    r.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="XLA devices to split each chunk over (default: one per CPU core "
+                        "on a CPU; every device on an accelerator)")
+    r.add_argument("--save-every", type=int, default=None, metavar="K",
+                   help="also save each sample's trajectory every K steps in the chunk files "
+                        "(a multiple of the case's save_every; default: none)")
+    r.add_argument("--no-cache", action="store_true",
+                   help="do not use the persistent compilation cache")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -58,6 +74,26 @@ def main(args) -> int:
     if any(not 0 < p < 1 for p in args.probabilities):
         _err(f"--probabilities must be in (0, 1), got {args.probabilities}")
         return 2
+    if args.devices is not None and args.devices < 1:
+        _err(f"--devices must be a positive integer, got {args.devices}")
+        return 2
+    if args.save_every is not None and args.save_every < 1:
+        _err(f"--save-every must be a positive integer, got {args.save_every}")
+        return 2
+    host_devices(args.devices)  # before anything starts JAX's backend
+    import jax
+
+    devices = jax.devices()
+    if args.devices is not None:
+        if args.devices > len(devices):
+            _err(f"--devices {args.devices}: JAX has {len(devices)} device(s) in this process "
+                 f"(its backend started before the option could be set)")
+            return 2
+        devices = devices[:args.devices]
+    if not args.no_cache:
+        from sixdof_jax.montecarlo.cache import use_compilation_cache
+
+        use_compilation_cache()
     try:
         case = load_case(args.case)
         from sixdof_jax.batch.dispersions import load_dispersions
@@ -82,7 +118,8 @@ def main(args) -> int:
         res = mc.run(case, dispersions, n_samples=args.samples, seed=args.seed, out_dir=args.out,
                      chunk=args.chunk, memory_gb=args.memory_gb, resume=args.resume,
                      scheduler=args.scheduler, progress=not args.no_progress,
-                     plots=not args.no_plots, probabilities=tuple(args.probabilities))
+                     plots=not args.no_plots, probabilities=tuple(args.probabilities),
+                     devices=devices, save_every=args.save_every)
     except ValueError as e:
         _err(str(e))
         return 2
@@ -92,7 +129,8 @@ def main(args) -> int:
     wall = time.perf_counter() - wall0
     st = res.stats
     print(f"case {case.name}: {st['n_samples']} samples, seed {args.seed}, {wall:.2f} s wall "
-          f"({st['n_samples'] / wall:.1f} samples/s, compile included)")
+          f"({st['n_samples'] / wall:.1f} samples/s, compile included, {len(devices)} "
+          f"device(s))")
     print("  events: " + ", ".join(f"{k} {v}" for k, v in st["events"].items()))
     fp = st["footprint"]
     for e in fp["ellipses"]:
@@ -104,3 +142,31 @@ def main(args) -> int:
              f"samples.csv; first: {st['bad_samples'][:10]})")
         return 1
     return 0
+
+
+def cores() -> int:
+    """The CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+def host_devices(n: int | None, environ=os.environ) -> bool:
+    """Ask XLA for ``n`` host devices (default: one per core) before JAX starts its backend:
+    ``--xla_force_host_platform_device_count`` added to ``XLA_FLAGS``. Returns whether it was
+    set: not when the backend has started (the option would be ignored), nor when
+    ``XLA_FLAGS`` already sets a count and ``n`` is None (the user's own choice is kept);
+    an explicit ``n`` replaces that count."""
+    from sixdof_jax import config
+
+    if config.backend_started():
+        return False
+    flag = "--xla_force_host_platform_device_count="
+    parts = environ.get("XLA_FLAGS", "").split()
+    if any(p.startswith(flag) for p in parts):
+        if n is None:
+            return False
+        parts = [p for p in parts if not p.startswith(flag)]
+    environ["XLA_FLAGS"] = " ".join(parts + [f"{flag}{cores() if n is None else n}"])
+    return True

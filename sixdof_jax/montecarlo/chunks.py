@@ -22,11 +22,12 @@ import numpy as np
 
 from sixdof_jax._pytree import replace
 from sixdof_jax.batch import dispersions as disp_mod
+from sixdof_jax.batch import sampling
 from sixdof_jax.batch.sharded import propagate_batch
-from sixdof_jax.montecarlo.outcomes import OUTCOMES, outcomes
+from sixdof_jax.montecarlo.outcomes import OUTCOMES, PEAKS, outcomes
 
-__all__ = ["run_chunk", "chunk_size", "input_columns", "spec_json", "dispersions_from_json",
-           "MAX_CHUNK"]
+__all__ = ["run_chunk", "chunk_size", "balanced", "check_save_every", "input_columns",
+           "spec_json", "dispersions_from_json", "MAX_CHUNK", "TRAJECTORY"]
 
 MAX_CHUNK = 2048  #: more samples per chunk gain little on a CPU and coarsen the progress bar
 
@@ -71,13 +72,15 @@ def input_columns(dispersions) -> list[tuple[str, str, tuple]]:
 # one chunk
 
 
-def chunk_size(case, *, memory_gb: float | None = None, n_devices: int = 1) -> int:
+def chunk_size(case, *, memory_gb: float | None = None, n_devices: int = 1,
+               save_every: int | None = None) -> int:
     """Samples per chunk that fit ``memory_gb`` (default: a quarter of the physical memory).
 
     The estimate per sample is the saved trajectory (state, coefficients, flags: 24 doubles
-    per saved sample) about three times over (the batched output, the air data of the peak
-    search and the program's temporaries), plus 64 kB. Rounded down to a multiple of
-    ``n_devices``, capped at :data:`MAX_CHUNK`, at least ``n_devices``.
+    per saved sample: every ``save_every`` steps, or only the start and end when nothing is
+    saved, ``None``) about three times over (the batched output, its copies and the
+    program's temporaries), plus 64 kB. Rounded down to a multiple of ``n_devices``, capped
+    at :data:`MAX_CHUNK`, at least ``n_devices``.
     """
     if memory_gb is None:
         try:
@@ -89,22 +92,67 @@ def chunk_size(case, *, memory_gb: float | None = None, n_devices: int = 1) -> i
         if not memory_gb > 0:
             raise ValueError(f"memory_gb must be > 0, got {memory_gb!r}")
         budget = memory_gb * (1 << 30)
-    n_save = case.n_steps // case.save_every + 1
+    n_save = 2 if save_every is None else case.n_steps // save_every + 1
     per_sample = 3 * 24 * 8 * n_save + 65536
     n = int(budget // per_sample)
     n = min(n, MAX_CHUNK)
     return max(n_devices, n - n % n_devices)
 
 
-@functools.partial(jax.jit, static_argnames=("disp", "targets"))
-def _prepare(idx, seed, model, x0, t0, *, disp, targets):
-    """Draws, dispersed model leaves and initial states of the samples ``idx``."""
-    def one(i):
-        d = disp_mod.draw(disp, seed, i)
-        m, x = disp_mod.apply(disp, model, x0, t0, d)
-        return d, {p: disp_mod.leaf(m, p) for p in targets}, x
+def balanced(n_samples: int, chunk: int, n_devices: int = 1) -> int:
+    """The chunk size that cuts ``n_samples`` into as few chunks as chunks of at most
+    ``chunk`` need, all as equal as may be: ``ceil(N / ceil(N / chunk))``, rounded up to a
+    multiple of ``n_devices`` (so every device gets the same share) where that stays within
+    ``chunk``; never more than ``n_samples``."""
+    n = -(-n_samples // max(1, min(chunk, n_samples)))
+    size = -(-n_samples // n)
+    up = size + (-size % n_devices)
+    return min(n_samples, up if up <= max(chunk, n_devices) else size)
 
-    return jax.vmap(one)(idx)
+
+def _uncommitted(tree):
+    """``tree`` with every array committed to a device (an output of a program run there, as
+    the command line's kept programs give a case) made uncommitted, so that a program on
+    other devices takes it (values, dtypes and weak types unchanged)."""
+    def free(a):
+        if not (isinstance(a, jax.Array) and a.committed):
+            return a
+        v = np.asarray(a)
+        return jnp.asarray(v.item() if a.aval.weak_type and v.ndim == 0 else v)
+
+    return jax.tree.map(free, tree)
+
+
+@functools.cache
+def _dispersed_program():
+    """The jitted program of the dispersed inputs from the draws' random bits
+    (:mod:`sixdof_jax.batch.sampling`), with XLA:CPU's older fusion emitters: on these
+    elementwise kernels they give the same numbers in less compile time (tested bit for bit
+    against the plain program, ``tests/batch/test_sampling.py``)."""
+    opts = dict(SAMPLING_OPTIONS) if jax.default_backend() == "cpu" else None
+
+    def dispersed(bits, model, x0, t0, *, disp, targets, n):
+        def one(b):
+            d = sampling.from_bits(disp, b)
+            m, x = disp_mod.apply(disp, model, x0, t0, d)
+            return d, {p: disp_mod.leaf(m, p) for p in targets}, x
+
+        return jax.vmap(one, axis_size=n)(bits)
+
+    return jax.jit(dispersed, static_argnames=("disp", "targets", "n"), compiler_options=opts)
+
+
+#: XLA:CPU options of the dispersed-inputs program
+SAMPLING_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+def _prepare(idx, seed, model, x0, t0, *, disp, targets):
+    """Draws, dispersed model leaves and initial states of the samples ``idx``: the draws'
+    random bits (:func:`~sixdof_jax.batch.sampling.draw_bits`), then one program for the
+    rest. The same numbers as ``vmap`` of ``draw`` and ``apply``, bit for bit."""
+    bits = sampling.draw_bits(disp, seed, idx)
+    return _dispersed_program()(bits, model, x0, t0, disp=disp, targets=targets,
+                                n=int(np.shape(idx)[0]))
 
 
 def _axes(model, targets):
@@ -113,14 +161,18 @@ def _axes(model, targets):
 
 
 @functools.partial(jax.jit, static_argnames=("targets",))
-def _reduce(model, changes, traj, t0, x0, *, targets):
+def _reduce(model, changes, traj, peaks, t0, x0, *, targets):
     m = replace(model, changes) if changes else model
-    return outcomes(m, traj, t0=t0, x0_nominal=x0, model_axes=_axes(model, targets))
+    return outcomes(m, traj, t0=t0, x0_nominal=x0, model_axes=_axes(model, targets),
+                    peaks=peaks)
 
 
-def _run_idx(case, disp, idx, seed, devices):
-    """Deltas and outcomes of the samples ``idx`` (compiled once per structure and shape)."""
-    model, x0, t0 = case.model, case.x0, case.t0
+def _run_idx(case, disp, idx, seed, devices, save_every=None):
+    """Deltas, outcomes and (with ``save_every``) the trajectories of the samples ``idx``
+    (compiled once per structure and shape). The peaks are carried in the step loop
+    (:data:`~sixdof_jax.montecarlo.outcomes.PEAKS`, at the case's ``save_every``); the
+    trajectory is saved every ``save_every`` steps, or only its start and end."""
+    model, x0, t0 = _uncommitted(case.model), _uncommitted(case.x0), case.t0
     targets = tuple(d.target for d in disp if not d.target.startswith("initial."))
     deltas, changes, xb = _prepare(jnp.asarray(idx), seed, model, x0, t0, disp=tuple(disp),
                                    targets=targets)
@@ -128,17 +180,35 @@ def _run_idx(case, disp, idx, seed, devices):
         # a batched leaf is needed: the nominal state, B times
         xb = jax.tree.map(lambda a: jnp.broadcast_to(a, (len(idx),) + a.shape), x0)
     mb = replace(model, changes) if changes else model
-    kw = dict(dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
+    kw = dict(dt=case.dt, n_steps=case.n_steps,
+              save_every=case.n_steps if save_every is None else save_every,
               scheme=case.scheme, t0=case.t0, t_final=case.t_final,
-              stop_alt_m=case.stop_alt_m)
+              stop_alt_m=case.stop_alt_m, reduce=PEAKS, reduce_every=case.save_every)
     if devices is not None:
         kw["devices"] = devices
-    traj = propagate_batch(mb, xb, model_axes=_axes(model, targets), x0_axes=0, **kw)
-    return deltas, _reduce(model, changes, traj, t0, x0, targets=targets)
+    traj, peaks = propagate_batch(mb, xb, model_axes=_axes(model, targets), x0_axes=0, **kw)
+    outs = _reduce(model, changes, traj, peaks, t0, x0, targets=targets)
+    return deltas, outs, (traj if save_every is not None else None)
+
+
+#: the saved trajectory's columns in a chunk (``traj:<name>``, each (n, n_save + 1, ...))
+TRAJECTORY = ("t", "r_I", "v_B", "att", "omega_B", "C", "aero_status", "valid")
+
+
+def check_save_every(case, save_every) -> None:
+    """Raise ``ValueError`` unless ``save_every`` is None or a positive multiple of the case's
+    ``save_every`` (the peaks' interval) that divides ``n_steps``."""
+    if save_every is None:
+        return
+    if (isinstance(save_every, bool) or not isinstance(save_every, (int, np.integer))
+            or save_every < 1 or save_every % case.save_every or case.n_steps % save_every):
+        raise ValueError(f"save_every must be a multiple of the case's save_every "
+                         f"({case.save_every}) that divides its n_steps ({case.n_steps}), "
+                         f"got {save_every!r}")
 
 
 def run_chunk(case, dispersions, seed: int, start: int, stop: int, *, size: int | None = None,
-              devices=None) -> dict[str, np.ndarray]:
+              devices=None, save_every: int | None = None) -> dict[str, np.ndarray]:
     """Samples ``start..stop-1``: their drawn inputs and outcomes, as numpy arrays.
 
     Arguments:
@@ -148,18 +218,26 @@ def run_chunk(case, dispersions, seed: int, start: int, stop: int, *, size: int 
         start, stop: the sample range.
         size: pad the batch to this many samples (one compiled shape for every chunk).
         devices: devices to split the batch over (default: all of JAX's).
+        save_every: also return the trajectories, saved every this many steps
+            (:func:`check_save_every`); ``None``: none (the outcomes need none).
 
     Returns:
-        ``{"sample": (n,), "d:<target>[...]": (n,), <outcome>: (n,)}``.
+        ``{"sample": (n,), "d:<target>[...]": (n,), <outcome>: (n,)}``, and with
+        ``save_every`` the columns ``traj:<name>`` of :data:`TRAJECTORY`.
     """
+    check_save_every(case, save_every)
     n = stop - start
     size = max(size or n, n)
     idx = np.arange(start, start + size, dtype=np.int64)
     idx[n:] = stop - 1  # padding repeats the last sample; trimmed below
-    deltas, outs = _run_idx(case, dispersions, idx, seed, devices)
+    deltas, outs, traj = _run_idx(case, dispersions, idx, seed, devices, save_every)
     row = {"sample": np.arange(start, stop, dtype=np.int64)}
     for col, target, ix in input_columns(dispersions):
         row[col] = np.asarray(deltas[target])[(slice(0, n),) + ix]
     for k, _ in OUTCOMES:
         row[k] = np.asarray(outs[k])[:n]
+    if traj is not None:
+        for k in TRAJECTORY:
+            v = getattr(traj.x, k) if k in ("r_I", "v_B", "att", "omega_B") else getattr(traj, k)
+            row[f"traj:{k}"] = np.asarray(v)[:n]
     return row

@@ -29,7 +29,8 @@ __all__ = ["chunk_task", "run_chunks_dask"]
 _CASES: dict = {}
 
 
-def chunk_task(case_ref, spec: list[dict], seed: int, start: int, stop: int, size: int):
+def chunk_task(case_ref, spec: list[dict], seed: int, start: int, stop: int, size: int,
+               save_every: int | None = None):
     """One chunk on a worker: ``case_ref`` is a case file path or a shipped case name.
 
     Returns:
@@ -40,11 +41,12 @@ def chunk_task(case_ref, spec: list[dict], seed: int, start: int, stop: int, siz
     if case is None:
         _CASES.clear()
         case = _CASES[case_ref] = load_case(case_ref)
-    return run_chunk(case, dispersions_from_json(spec), seed, start, stop, size=size)
+    return run_chunk(case, dispersions_from_json(spec), seed, start, stop, size=size,
+                     save_every=save_every)
 
 
 def run_chunks_dask(scheduler, case, dispersions, seed, bounds, todo, size, finished, *,
-                    timeout_s=None) -> None:
+                    timeout_s=None, save_every=None) -> None:
     """Run chunks ``todo`` (indices into ``bounds``) on the cluster at ``scheduler``.
 
     Arguments:
@@ -71,7 +73,8 @@ def run_chunks_dask(scheduler, case, dispersions, seed, bounds, todo, size, fini
     client = Client(scheduler, timeout=timeout_s or "30s") if own else scheduler
     try:
         futures = {client.submit(chunk_task, case.path, spec, int(seed), bounds[k][0],
-                                 bounds[k][1], int(size), key=f"sixdof-mc-{seed}-{k}-"
+                                 bounds[k][1], int(size), save_every,
+                                 key=f"sixdof-mc-{seed}-{k}-"
                                  f"{bounds[k][0]}", pure=False): k for k in todo}
         for fut in as_completed(list(futures), timeout=timeout_s):
             finished(futures[fut], fut.result(timeout=timeout_s))

@@ -35,7 +35,7 @@ __all__ = ["MANIFEST_VERSION", "ChunkUnreadable", "make_manifest", "case_fingerp
            "read_manifest", "check_resume", "save_chunk", "load_chunk", "load_valid_chunk"]
 
 MANIFEST_VERSION = 2  #: 2: the fingerprint, and chunk files that carry it
-_SETTINGS = ("version", "case", "seed", "n_samples", "chunk", "dispersions")
+_SETTINGS = ("version", "case", "seed", "n_samples", "chunk", "dispersions", "save_every")
 _PART_WORDS = {"model": "model (the case's vehicle, aero or environment: a leaf or the "
                         "structure, e.g. an edited m_kg)",
                "x0": "x0 (the nominal initial state)",
@@ -62,8 +62,11 @@ def case_fingerprint(case, dispersions, seed, n_samples, chunk) -> dict:
                                      "chunk": int(chunk)}})
 
 
-def make_manifest(case, dispersions, seed, n_samples, chunk, chunks_done, probabilities):
-    return {"version": MANIFEST_VERSION, "case": case.name, "case_file": case.path,
+def make_manifest(case, dispersions, seed, n_samples, chunk, chunks_done, probabilities, *,
+                  save_every=None):
+    """The manifest (``save_every``: the saved trajectories' interval, absent when none)."""
+    extra = {} if save_every is None else {"save_every": int(save_every)}
+    return {**extra, "version": MANIFEST_VERSION, "case": case.name, "case_file": case.path,
             "seed": int(seed), "n_samples": int(n_samples), "chunk": int(chunk),
             "dispersions": spec_json(dispersions), "probabilities": list(probabilities),
             "fingerprint": case_fingerprint(case, dispersions, seed, n_samples, chunk),

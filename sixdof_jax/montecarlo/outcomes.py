@@ -4,7 +4,8 @@
 per sample (:data:`OUTCOMES`, every name ending in its unit), inside ``jit``: the final state
 (at the event: the impact state for a ground impact), the impact point and time, the peak
 total angle of attack and dynamic pressure over the saved samples (so ``save_every`` sets their
-resolution), the ending event and the count of steps whose aero was out of range.
+resolution; :class:`Peaks` carries the same maxima in the step loop, for a run that saves
+nothing), the ending event and the count of steps whose aero was out of range.
 
 Positions are reported as geodetic latitude, longitude and height and as north/east offsets
 from the nominal start point in its local tangent plane (exact on a flat Earth; on a round
@@ -28,7 +29,7 @@ from sixdof_jax.env.kinematics import euler_rel, v_rel_E
 from sixdof_jax.core.airdata import air_data
 from sixdof_jax.env.planet import R_EI, R_VE, ecef_to_geodetic
 
-__all__ = ["OUTCOMES", "outcomes", "statistics", "ellipse", "PERCENTILES", "PROBABILITIES"]
+__all__ = ["OUTCOMES", "outcomes", "Peaks", "PEAKS", "statistics", "ellipse", "PERCENTILES", "PROBABILITIES"]
 
 _R2D = 180.0 / math.pi
 
@@ -65,8 +66,29 @@ PERCENTILES = (1.0, 5.0, 25.0, 50.0, 75.0, 95.0, 99.0)
 PROBABILITIES = (0.5, 0.9, 0.99)
 
 
-def _one(model, traj, t0, r_E0, R_V0E):
-    """Outcomes of one (unbatched) trajectory."""
+class Peaks:
+    """The peak total angle of attack and dynamic pressure, carried in the step loop
+    (``Settings.reduce`` of :func:`~sixdof_jax.core.integrate.run`): the maxima of
+    ``air_data``'s ``alpha_t`` and ``Q`` over the states a run with ``save_every`` equal to
+    the reduction's interval saves (those still running, and the final one), which
+    :func:`outcomes` otherwise takes from the saved samples. Use the one instance
+    :data:`PEAKS` (a compiled program is keyed by it)."""
+
+    def init(self, model, x0, t0):
+        return (jnp.asarray(-jnp.inf), jnp.asarray(-jnp.inf))
+
+    def update(self, acc, model, x, t, valid):
+        fc = air_data(model, x, t, model.rates).fc
+        return (jnp.maximum(acc[0], jnp.where(valid, fc.alpha_t, -jnp.inf)),
+                jnp.maximum(acc[1], jnp.where(valid, fc.Q, -jnp.inf)))
+
+
+PEAKS = Peaks()
+
+
+def _one(model, traj, t0, r_E0, R_V0E, peaks=None):
+    """Outcomes of one (unbatched) trajectory (``peaks``: ``(alpha_t, Q)`` carried in the
+    step loop, :class:`Peaks`, else taken from the saved samples)."""
     planet = model.planet
     x = traj.x_event
     t = traj.t_event
@@ -76,11 +98,13 @@ def _one(model, traj, t0, r_E0, R_V0E):
     v_NED = R_VE(planet, lat, lon) @ v_rel_E(planet, x.r_I, R_IB(x) @ x.v_B, t)
     ne = R_V0E @ (r_E - r_E0)
     eul = euler_rel(planet, x, t)
-    # peaks over the saved samples: one air-data evaluation per sample
-    ad = jax.vmap(lambda xs, ts: air_data(model, xs, ts, model.rates).fc)(traj.x, traj.t)
-    valid = traj.valid
-    peak_a = jnp.max(jnp.where(valid, ad.alpha_t, -jnp.inf))
-    peak_Q = jnp.max(jnp.where(valid, ad.Q, -jnp.inf))
+    if peaks is None:  # peaks over the saved samples: one air-data evaluation per sample
+        ad = jax.vmap(lambda xs, ts: air_data(model, xs, ts, model.rates).fc)(traj.x, traj.t)
+        valid = traj.valid
+        peak_a = jnp.max(jnp.where(valid, ad.alpha_t, -jnp.inf))
+        peak_Q = jnp.max(jnp.where(valid, ad.Q, -jnp.inf))
+    else:
+        peak_a, peak_Q = peaks
     hit = traj.status == GROUND_IMPACT
     nan = jnp.nan
     row = dict(
@@ -104,7 +128,7 @@ def _one(model, traj, t0, r_E0, R_V0E):
     return {k: row[k] for k, _ in OUTCOMES}
 
 
-def outcomes(model, traj, *, t0, x0_nominal, model_axes=None):
+def outcomes(model, traj, *, t0, x0_nominal, model_axes=None, peaks=None):
     """Per-sample outcomes of a batched trajectory (call inside ``jit``).
 
     Arguments:
@@ -113,6 +137,8 @@ def outcomes(model, traj, *, t0, x0_nominal, model_axes=None):
         t0: the start time [s].
         x0_nominal: the nominal initial state (unbatched): the origin of north/east.
         model_axes: ``vmap`` ``in_axes`` of ``model`` (``None``: shared).
+        peaks: ``(alpha_t, Q)``, each (B,): the peaks carried in the step loop
+            (:data:`PEAKS`); ``None``: taken from the saved samples.
 
     Returns:
         ``{column: (B,) array}`` in :data:`OUTCOMES` order.
@@ -121,8 +147,8 @@ def outcomes(model, traj, *, t0, x0_nominal, model_axes=None):
     r_E0 = R_EI(planet, t0) @ x0_nominal.r_I
     lat0, lon0, _ = ecef_to_geodetic(planet, r_E0)
     R_V0E = R_VE(planet, lat0, lon0)
-    return jax.vmap(lambda m, tr: _one(m, tr, t0, r_E0, R_V0E),
-                    in_axes=(model_axes, 0))(model, traj)
+    return jax.vmap(lambda m, tr, pk: _one(m, tr, t0, r_E0, R_V0E, pk),
+                    in_axes=(model_axes, 0, 0))(model, traj, peaks)
 
 
 def ellipse(xy: np.ndarray, p: float) -> dict:

@@ -41,7 +41,8 @@ import numpy as np
 from sixdof_jax._durable import atomic_write
 from sixdof_jax.batch import dispersions as disp_mod
 from sixdof_jax.montecarlo import plots as mc_plots  # `plots` is run's flag
-from sixdof_jax.montecarlo.chunks import chunk_size, run_chunk
+from sixdof_jax.montecarlo.cache import use_compilation_cache
+from sixdof_jax.montecarlo.chunks import balanced, check_save_every, chunk_size, run_chunk
 from sixdof_jax.montecarlo.dask_runner import run_chunks_dask
 from sixdof_jax.montecarlo.manifest import (MANIFEST_VERSION, ChunkUnreadable, check_resume,
                                             load_chunk, load_valid_chunk, make_manifest,
@@ -52,11 +53,13 @@ __all__ = ["run", "load_chunk", "MCResult", "MANIFEST_VERSION", "ChunkUnreadable
 
 
 class MCResult(NamedTuple):
-    """What :func:`run` returns: the per-sample table, its statistics and the files written."""
+    """What :func:`run` returns: the per-sample table, its statistics, the files written and
+    (``save_every`` without ``out_dir``) the trajectories, ``{name: (N, n_save + 1, ...)}``."""
 
     table: dict
     stats: dict
     files: list
+    trajectories: dict | None = None
 
 
 def _csv_text(table: dict) -> str:
@@ -78,7 +81,8 @@ def _csv_text(table: dict) -> str:
 def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: int | None = None,
         memory_gb: float | None = None, resume: bool = False, scheduler: str | None = None,
         devices=None, progress: bool = True, plots: bool = False,
-        probabilities=PROBABILITIES, timeout_s: float | None = None) -> MCResult:
+        probabilities=PROBABILITIES, timeout_s: float | None = None,
+        save_every: int | None = None, compilation_cache=None) -> MCResult:
     """Run a Monte Carlo analysis of ``case`` (module docstring).
 
     Arguments:
@@ -87,7 +91,9 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
         n_samples: number of samples (> 0); seed: the seed (an int).
         out_dir: directory for the chunk files, manifest and outputs; ``None`` keeps
             everything in memory (no resume).
-        chunk: samples per chunk (default: :func:`chunk_size` of ``memory_gb``).
+        chunk: samples per chunk (the last chunk is padded). Default: :func:`chunk_size` of
+            ``memory_gb`` balanced: the ``ceil(N / size)`` chunks that size needs, of
+            ``ceil(N / n_chunks)`` samples each (:func:`~sixdof_jax.montecarlo.chunks.balanced`).
         resume: run only the chunks missing from ``out_dir`` (settings must match).
         scheduler: a Dask scheduler address (``tcp://...``) to run the chunks on.
         devices: devices for each chunk's batch (default: all local devices).
@@ -95,9 +101,18 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
         plots: write ``footprint.png`` and ``histograms.png``.
         probabilities: of the footprint ellipses.
         timeout_s: Dask only: give up waiting for the cluster after this long.
+        save_every: also keep each sample's trajectory, every this many steps (a multiple of
+            the case's ``save_every``, which sets the peaks' resolution either way): in the
+            chunk files (``traj:*`` arrays, :data:`~sixdof_jax.montecarlo.chunks.TRAJECTORY`),
+            and in ``MCResult.trajectories`` when ``out_dir`` is None. ``None`` (default):
+            none is saved; the outcomes are reduced in the step loop.
+        compilation_cache: JAX's persistent compilation cache for this process: ``True`` for
+            the ``sixdof`` command's directory (``SIXDOF_JAX_CACHE``, default
+            ``~/.cache/sixdof_jax/jax``), a path for that directory; ``None`` (default)
+            leaves JAX's configuration as it is.
 
     Returns:
-        :class:`MCResult` ``(table, stats, files)``.
+        :class:`MCResult` ``(table, stats, files, trajectories)``.
 
     Raises:
         ValueError: bad sample count, chunk, a dispersion the case does not have, or
@@ -109,16 +124,21 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative int, got {seed!r}")
     disp_mod.check_targets(dispersions, case.model)
+    check_save_every(case, save_every)
+    if compilation_cache not in (None, False):
+        use_compilation_cache(None if compilation_cache is True else compilation_cache)
     n_dev = len(devices) if devices is not None else len(jax.devices())
-    if chunk is None:
-        chunk = chunk_size(case, memory_gb=memory_gb, n_devices=n_dev)
+    if chunk is None:  # the budget's size, balanced: ceil(N / n_chunks) each
+        chunk = balanced(int(n_samples), chunk_size(case, memory_gb=memory_gb, n_devices=n_dev,
+                                                    save_every=save_every), n_dev)
     if not (isinstance(chunk, (int, np.integer)) and chunk > 0):
         raise ValueError(f"chunk must be a positive int, got {chunk!r}")
     chunk = int(min(chunk, n_samples))
     bounds = [(s, min(s + chunk, n_samples)) for s in range(0, n_samples, chunk)]
     out = Path(out_dir) if out_dir is not None else None
     done: dict[int, dict] = {}
-    manifest = make_manifest(case, dispersions, seed, n_samples, chunk, [], probabilities)
+    manifest = make_manifest(case, dispersions, seed, n_samples, chunk, [], probabilities,
+                             save_every=save_every)
     key = manifest["fingerprint"]["sha256"]
     if out is not None:
         (out / "chunks").mkdir(parents=True, exist_ok=True)
@@ -160,17 +180,22 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
     try:
         if scheduler is not None:
             run_chunks_dask(scheduler, case, dispersions, seed, bounds, todo, chunk,
-                            finished, timeout_s=timeout_s)
+                            finished, timeout_s=timeout_s, save_every=save_every)
         else:
             for k in todo:
                 s, e = bounds[k]
                 finished(k, run_chunk(case, dispersions, seed, s, e, size=chunk,
-                                      devices=devices))
+                                      devices=devices, save_every=save_every))
     finally:
         if bar is not None:
             bar.close()
 
-    table = {c: np.concatenate([done[k][c] for k in range(len(bounds))]) for c in done[0]}
+    table = {c: np.concatenate([done[k][c] for k in range(len(bounds))]) for c in done[0]
+             if not c.startswith("traj:")}
+    trajectories = None
+    if save_every is not None and out is None:
+        trajectories = {c[5:]: np.concatenate([done[k][c] for k in range(len(bounds))])
+                        for c in done[0] if c.startswith("traj:")}
     stats = statistics(table, probabilities=probabilities)
     files = []
     if out is not None:
@@ -180,4 +205,4 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
         if plots:
             files += [mc_plots.footprint(table, stats, out / "footprint.png", title=case.name),
                       mc_plots.histograms(table, out / "histograms.png", title=case.name)]
-    return MCResult(table=table, stats=stats, files=files)
+    return MCResult(table=table, stats=stats, files=files, trajectories=trajectories)
