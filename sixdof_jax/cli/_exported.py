@@ -139,7 +139,8 @@ def _key(name, static, in_tree, leaves, compiler_options=None) -> str:
 
 
 def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like: Any,
-         compiler_options: dict[str, Any] | None = None):
+         compiler_options: dict[str, Any] | None = None,
+         meanwhile: Callable[[], Any] | None = None):
     """``fn(*args, **static)`` through a kept executable when :func:`enable` is on.
 
     Arguments:
@@ -151,10 +152,16 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
             rebuild the result from the program's flat outputs.
         compiler_options: XLA options for compiling the program (``fn``'s own ``jax.jit``
             options are not read); by default ``fn.compiler_options`` where it has them.
+        meanwhile: called once, before anything runs: where the program is compiled, between
+            its lowering and XLA's compile (which releases the GIL: work started here, such
+            as another program's tracing in a thread, overlaps it instead of slowing the
+            lowering down); otherwise before the program runs.
     """
+    meanwhile = _once(meanwhile)
     out_tree = jax.tree.structure(out_like)
     keyed = _keyed(name, args, static, out_tree, compiler_options, values_only=True)
     if keyed is None:  # off (the library's default), traced, or not to be keyed
+        meanwhile()
         return fn(*args, **static)
     leaves, in_tree, key, path, options = keyed
     runner = _RUNNERS.get(key)  # read or compiled before in this process
@@ -163,9 +170,10 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
         runner = pending.result()
     if runner is None:
         runner = _load_or_compile(path, key, name, fn, in_tree, leaves, static, out_tree,
-                                  options)
-        if runner is None:  # host callbacks, an effect: run it as usual
-            return fn(*args, **static)
+                                  options, meanwhile)
+    meanwhile()
+    if runner is None:  # host callbacks, an effect: run it as usual
+        return fn(*args, **static)
     try:  # waited for here (the caller reads the results at once): a failure is a miss
         out = jax.block_until_ready(runner(*leaves))
         if len(out) != out_tree.num_leaves:  # a program of another structure: never used
@@ -258,7 +266,18 @@ def _device():
     return d if isinstance(d, jax.Device) else jax.devices()[0]
 
 
-def _load_or_compile(path, key, name, fn, in_tree, leaves, static, out_tree, options):
+def _once(fn):
+    done = []
+
+    def once():
+        if fn is not None and not done:
+            done.append(True)
+            fn()
+    return once
+
+
+def _load_or_compile(path, key, name, fn, in_tree, leaves, static, out_tree, options,
+                     meanwhile=None):
     """The runner of the kept executable at ``path``, compiled (and written) first when there
     is none or it cannot be read; ``None`` when the program cannot be kept."""
     device, dtypes = _device(), [jnp.result_type(x) for x in leaves]
@@ -266,14 +285,18 @@ def _load_or_compile(path, key, name, fn, in_tree, leaves, static, out_tree, opt
     if exe is None:
         if options is None:
             options = getattr(fn, "compiler_options", None)
-        exe = _compile(name, fn, in_tree, leaves, static, out_tree.num_leaves, options)
+        try:
+            exe = _compile(name, fn, in_tree, leaves, static, out_tree.num_leaves, options,
+                           meanwhile)
+        except Exception:  # noqa: BLE001 - the ordinary call raises it again, as it would
+            exe = None
         if exe is None:
             return None
         write(path, key, len(leaves), out_tree.num_leaves, exe)
     return _Runner(exe, device, dtypes)
 
 
-def _compile(name, fn, in_tree, leaves, static, n_out, options):
+def _compile(name, fn, in_tree, leaves, static, n_out, options, meanwhile=None):
     """The program ``fn(*args, **static)`` on flat inputs, compiled; ``None`` when it holds
     what an executable of another process cannot have (a host callback, an effect, a
     constant passed as an argument) or inputs would not map one to one onto its parameters."""
@@ -306,6 +329,8 @@ def _compile(name, fn, in_tree, leaves, static, n_out, options):
         jax_cache_off = enable_compilation_cache(False)
     except Exception:  # noqa: BLE001 - another JAX version: run as usual
         return None
+    if meanwhile is not None:
+        meanwhile()
     with jax_cache_off:
         return lowered.compile().runtime_executable()
 

@@ -66,11 +66,12 @@ def initial_state(planet, **kw) -> State:
     return jax.tree.map(jax.device_put, x)
 
 
-def propagate_case(case, *, progress: bool = False):
+def propagate_case(case, *, progress: bool = False, meanwhile=None):
     """``sixdof_jax.io.run_case(case)`` for a case that is not coupled: the same arguments
     (:func:`~sixdof_jax.core.integrate.prepare`), the run and the ground crossing as kept
     programs (:func:`_programs` where one cannot be kept), the crossing refined only after a
-    run that hit the ground."""
+    run that hit the ground. ``meanwhile()`` is called once, before the run: where the run is
+    compiled, after its lowering (:func:`sixdof_jax.cli._exported.call`)."""
     args, settings = integrate.prepare(
         case.model, case.x0, dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
         t0=case.t0, scheme=case.scheme, t_final=case.t_final, stop_alt_m=case.stop_alt_m,
@@ -84,7 +85,7 @@ def propagate_case(case, *, progress: bool = False):
     try:
         out = _exported.call("propagate", _programs().run, args, {"settings": settings},
                              out_like=(like, x0) if settings.ground_stop else like,
-                             compiler_options=_scalar_options())
+                             compiler_options=_scalar_options(), meanwhile=meanwhile)
         traj = out
         if settings.ground_stop:
             traj, x_hit = out

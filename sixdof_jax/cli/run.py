@@ -69,12 +69,14 @@ def main(args) -> int:
         traj, errors = res.trajectory, res.errors
     else:
         # the outputs table compiles in a thread while the trajectory is computed (a cold
-        # cache: most of its compile hides under the propagator's on two cores)
+        # cache: started once the propagator is lowered, its tracing and compile hide under
+        # the propagator's compile on two cores)
         if case.is_coupled:
             traj = run_case(case)
         else:
-            _kept.prepare_table(case.model, case.x0, case.n_steps // case.save_every + 1)
-            traj = _kept.propagate_case(case, progress=args.progress)
+            n_samples = case.n_steps // case.save_every + 1
+            traj = _kept.propagate_case(case, progress=args.progress, meanwhile=lambda: (
+                _kept.prepare_table(case.model, case.x0, n_samples)))
         errors = list(traj.oracle_errors)
     jax.block_until_ready(traj)
     wall = time.perf_counter() - wall0

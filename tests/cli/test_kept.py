@@ -325,3 +325,33 @@ def test_a_warm_run_traces_none_of_the_librarys_programs(tmp_path):
     # (the library's programs, compiled with XLA's default emitters: the same to round-off)
     a, b = (np.loadtxt(io.StringIO(c), delimiter=",", skiprows=1) for c in (csv_off, csv_cold))
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
+def test_meanwhile_runs_once_between_the_lowering_and_the_compile(kept):
+    order = []
+
+    def listen(event, secs, **kw):
+        for what in ("jaxpr_to_mlir_module", "backend_compile"):
+            if event.endswith(what + "_duration") and "double" in str(kw.get("fun_name")):
+                order.append(what)
+
+    def double(x):
+        return 2.0 * x
+
+    fn = jax.jit(double)
+    x = jnp.arange(3.0)
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        got = _exported.call("double", fn, (x,), {}, out_like=0.0,
+                             meanwhile=lambda: order.append("meanwhile"))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert order == ["jaxpr_to_mlir_module", "meanwhile", "backend_compile"]
+    np.testing.assert_array_equal(got, 2.0 * np.arange(3.0))
+    calls = []
+    for _ in range(2):  # this process's runner, then the file read back: once each
+        _exported.call("double", fn, (x,), {}, out_like=0.0, meanwhile=lambda: calls.append(1))
+        _new_process()
+    _exported.enable(None)  # not kept: once, before the ordinary call
+    _exported.call("double", fn, (x,), {}, out_like=0.0, meanwhile=lambda: calls.append(1))
+    assert calls == [1, 1, 1]
