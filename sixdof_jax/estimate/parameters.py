@@ -41,16 +41,20 @@ class ParameterError(ValueError):
 def aero_parameters(aero) -> dict[str, str]:
     """The fittable scalar parameters of an aero model: ``{name: leaf path in the Model}``.
 
-    ``Aeroballistic``: its keys (``C_X0 ... C_npa``); ``ScaledSurrogate``: ``scale_<field>``.
+    ``Aeroballistic``: its keys (``C_X0 ... C_npa``) and the range-reduction terms it has
+    (``C_m0 C_n0 C_l_delta C_Ypa C_Nq C_Na3`` where given; the cant angle ``delta_f`` is
+    geometry: only its product with ``C_l_delta`` is identifiable); ``ScaledSurrogate``:
+    ``scale_<field>``.
 
     Raises:
         ParameterError: for an aero model without fittable parameters.
     """
-    from sixdof_jax.aero.aeroballistic import AEROBALLISTIC_KEYS, Aeroballistic
+    from sixdof_jax.aero.aeroballistic import AEROBALLISTIC_KEYS, RANGE_TERM_KEYS, Aeroballistic
     from sixdof_jax.aero.scaled import ScaledSurrogate
 
     if isinstance(aero, Aeroballistic):
-        return {k: f"aero.{k}" for k in AEROBALLISTIC_KEYS}
+        terms = [k for k in RANGE_TERM_KEYS if k != "delta_f" and getattr(aero, k) is not None]
+        return {k: f"aero.{k}" for k in (*AEROBALLISTIC_KEYS, *terms)}
     if isinstance(aero, ScaledSurrogate):
         return {f"scale_{f}": f"aero.scales.{f}" for f in aero.surrogate.params._fields}
     raise ParameterError(f"aero model {type(aero).__name__} has no fittable parameters; "

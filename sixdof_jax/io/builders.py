@@ -30,6 +30,7 @@ from sixdof_jax.env import wind as _wind
 from sixdof_jax.env.atmosphere import Atmosphere
 from sixdof_jax.env.planet import G0, Planet
 from sixdof_jax.io.reader import DEG, FT_M, SLUG_FT2, SLUG_KG, Table, f64, typename
+from sixdof_jax.io.range_terms import RANGE_CASE_KEYS, range_terms
 
 __all__ = ["register", "registered", "build", "vehicle", "aero", "integration", "initial",
            "RATES", "OMEGA_FRAMES", "ATTITUDES", "MAX_SPEED_M_S"]
@@ -302,10 +303,11 @@ def _aero_surrogate(t: Table):
 
 
 @register("aero", "aeroballistic", keys=["C_X0", "C_X2", "C_Na", "C_ma", "C_mq", "C_lp",
-                                         "C_ma3", "C_npa", "mach"])
+                                         "C_ma3", "C_npa", "mach", *RANGE_CASE_KEYS])
 def _aero_aeroballistic(t: Table):
     kw = {k: f64(t.number(k, default=0.0)) for k in ("C_X2", "C_Na", "C_ma", "C_mq", "C_lp",
                                                        "C_ma3", "C_npa")}
+    kw.update(range_terms(t))  # sixdof_jax/io/range_terms.py: each off unless given
     if t.has("mach"):
         mach = t.array("mach", [(-1,)])
         if mach.shape[0] < 2 or not np.all(np.diff(mach) > 0):
