@@ -34,6 +34,9 @@ def add_parser(sub) -> None:
                    help="checkpoint the oracle every N steps (default: every chunk)")
     c.add_argument("--resume", type=Path, metavar="DIR",
                    help="resume the coupled run logged in DIR (default log: OUT/coupled)")
+    c.add_argument("--cfd-pose", action="store_true",
+                   help="a coupled case run in process: also write cfd_pose.csv, the pose "
+                        "sent to the flow solver per substep (docs/outputs.md)")
 
 
 def main(args) -> int:
@@ -59,7 +62,7 @@ def main(args) -> int:
         _err(f"cannot create output directory {str(args.out)!r}: {e}")
         return 1
     wall0 = time.perf_counter()
-    errors = []
+    errors, coupled_tr = [], None
     if args.oracle or args.resume:
         from sixdof_jax.cli._coupled import run_remote
 
@@ -71,8 +74,12 @@ def main(args) -> int:
         # the outputs table compiles in a thread while the trajectory is computed (a cold
         # cache: started once the propagator is lowered, its tracing and compile hide under
         # the propagator's compile on two cores)
-        if case.is_coupled:
-            traj = run_case(case)
+        if case.is_coupled:  # the driver's whole result: jets and poses are outputs too
+            from sixdof_jax.cfd.coupled import as_trajectory
+            from sixdof_jax.io.coupled_outputs import run_coupled_case
+
+            coupled_tr = run_coupled_case(case)
+            traj = as_trajectory(coupled_tr)
         else:
             n_samples = case.n_steps // case.save_every + 1
             traj = _kept.propagate_case(case, progress=args.progress, meanwhile=lambda: (
@@ -94,6 +101,7 @@ def main(args) -> int:
             title = f"{case.name}: {case.description}" if case.description else case.name
             written.append(plots.plot_trajectory(table, args.out / "trajectory.png",
                                                    title=title))
+        written += _coupled_files(case, coupled_tr, args)
     except OSError as e:
         _err(f"cannot write outputs to {str(args.out)!r}: {e}")
         return 1
@@ -123,3 +131,23 @@ def main(args) -> int:
              f"({message(summ['event'])})")
         return 1
     return 0
+
+
+def _coupled_files(case, coupled_tr, args) -> list:
+    """``jets.csv`` (a coupled case with jets) and, with ``--cfd-pose``, ``cfd_pose.csv``."""
+    from sixdof_jax.io import coupled_outputs, outputs
+
+    if coupled_tr is None:
+        if getattr(args, "cfd_pose", False):
+            _err("--cfd-pose: only a coupled case ([coupling]/[startup]) run in process "
+                 "sends CFD poses; cfd_pose.csv not written")
+        return []
+    out = []
+    jets = None if case.coupling is None else case.coupling.jets
+    if jets is not None:
+        out.append(outputs.write_csv(args.out / "jets.csv",
+                                     coupled_outputs.jets_table(coupled_tr, jets, case.dt)))
+    if getattr(args, "cfd_pose", False):
+        out.append(outputs.write_csv(args.out / "cfd_pose.csv",
+                                     coupled_outputs.pose_table(coupled_tr, case.dt)))
+    return out
