@@ -86,7 +86,8 @@ def read_text(path: Path, label: str) -> str:
         if path.stat().st_size > MAX_BYTES:
             raise CaseError(f"{label}: larger than {MAX_BYTES // 2**20} MiB; a data file "
                             f"of a case is kilobytes to a few megabytes")
-        return path.read_bytes().decode("utf-8")
+        text = path.read_bytes().decode("utf-8")
+        return text[1:] if text.startswith("\ufeff") else text  # a spreadsheet's BOM
     except UnicodeDecodeError as e:
         raise CaseError(f"{label}: not UTF-8 text (byte offset {e.start}: "
                         f"{e.object[e.start:e.start + 1]!r})") from None

@@ -211,3 +211,20 @@ def test_gradient_through_a_trajectory_in_the_table_values(anf_case):
     fd = (f(1.0 + h) - f(1.0 - h)) / (2 * h)
     assert abs(float(g)) > 1e-3
     np.testing.assert_allclose(float(g), float(fd), rtol=1e-6)
+
+
+@pytest.mark.slow  # a program of its own
+def test_a_run_outside_the_deck_ends_on_the_error():
+    """The shipped ANF deck stops at α_t = 10°: pitched up 15° with extrapolate = "error",
+    the run ends at once with oracle_failed (the clamped status is counted as any
+    out-of-range step: tests/core)."""
+    import sixdof_jax as sj
+
+    case = load_case("anf_drop_deck")
+    x0 = sj.initial_state(case.model.planet, lat=0.0, lon=0.0, alt=0.0,
+                          v_NED=np.array([680.0, 0.0, 0.0]), euler=np.radians([0.0, 15.0, 0.0]),
+                          omega_B=np.zeros(3), rates="inertial")
+    model = dataclasses.replace(case.model, aero=TableAero(tables=case.model.aero.tables,
+                                                           extrapolate="error"))
+    tr = propagate(model, x0, dt=case.dt, n_steps=50, scheme=case.scheme, stop_alt_m=None)
+    assert tr.event == sj.Event.ORACLE_FAILED and int(tr.n_steps) == 0

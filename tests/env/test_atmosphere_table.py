@@ -213,12 +213,13 @@ def test_case_tables_read_the_shipped_profiles():
                              "method": "pchip"}))
     atm, wind = case.model.atmosphere, case.model.wind
     assert isinstance(atm, TableAtmosphere) and atm.relative_to == "us76"
-    s = air_state(atm, 0.0)
-    np.testing.assert_allclose(float(s.T), 288.15 + 15.0, rtol=1e-12)
+    T0, (w0, w12) = jax.jit(lambda a, w: (air_state(a, 0.0).T, jax.vmap(w)(
+        jnp.array([0.0, 12000.0]))))(atm, wind)
+    np.testing.assert_allclose(float(T0), 288.15 + 15.0, rtol=1e-12)
     # 40 m/s from 270° (west) at 12 km: the air moves east
-    np.testing.assert_allclose(np.asarray(wind(12000.0)), [0.0, 40.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(w12), [0.0, 40.0, 0.0], atol=1e-12)
     # 3 m/s from 200°: towards 20°
-    w0 = np.asarray(wind(0.0))
+    w0 = np.asarray(w0)
     np.testing.assert_allclose(w0[:2], [3.0 * math.cos(math.radians(20.0)),
                                         3.0 * math.sin(math.radians(20.0))], atol=1e-12)
 
@@ -252,5 +253,6 @@ def test_monte_carlo_disperses_the_profile_by_path():
     rel = np.asarray(m.atmosphere.p_Pa / case.model.atmosphere.p_Pa - 1.0)
     np.testing.assert_allclose(rel, np.asarray(deltas["atmosphere.p_Pa"]), atol=1e-12)
     assert np.std(rel) > 1e-3
-    s0, s1 = air_state(case.model.atmosphere, 500.0), air_state(m.atmosphere, 500.0)
-    np.testing.assert_allclose(float(s1.T - s0.T), float(deltas["atmosphere.T_K"]), atol=1e-9)
+    T_at = jax.jit(lambda a: air_state(a, 500.0).T)
+    np.testing.assert_allclose(float(T_at(m.atmosphere) - T_at(case.model.atmosphere)),
+                               float(deltas["atmosphere.T_K"]), atol=1e-9)
