@@ -42,6 +42,7 @@ import hashlib
 import json
 import os
 import platform
+import secrets
 import threading
 from concurrent.futures import Future
 from pathlib import Path
@@ -155,7 +156,7 @@ def call(name: str, fn: Callable, args: tuple, static: dict[str, Any], out_like:
         meanwhile: called once, before anything runs: where the program is compiled, between
             its lowering and XLA's compile (which releases the GIL: work started here, such
             as another program's tracing in a thread, overlaps it instead of slowing the
-            lowering down); otherwise before the program runs.
+            lowering down); where it is read, before reading it; otherwise before the run.
     """
     meanwhile = _once(meanwhile)
     out_tree = jax.tree.structure(out_like)
@@ -281,6 +282,8 @@ def _load_or_compile(path, key, name, fn, in_tree, leaves, static, out_tree, opt
     """The runner of the kept executable at ``path``, compiled (and written) first when there
     is none or it cannot be read; ``None`` when the program cannot be kept."""
     device, dtypes = _device(), [jnp.result_type(x) for x in leaves]
+    if meanwhile is not None and path.is_file():  # reading releases the GIL: overlap it too
+        meanwhile()
     exe = read(path, key, len(leaves), out_tree.num_leaves, device)
     if exe is None:
         if options is None:
@@ -305,7 +308,10 @@ def _compile(name, fn, in_tree, leaves, static, n_out, options, meanwhile=None):
     def flat(*ls):
         return jax.tree.leaves(inner(*jax.tree.unflatten(in_tree, ls), **static))
 
-    flat.__name__ = name  # names JAX's persistent-cache entry ("jit_<name>-...")
+    # named for this compile alone: XLA's CPU executables that JAX's persistent cache read
+    # back serialize without their code (they then fail to run), so a kept program must
+    # never come from that cache; and it is not written there (it is kept here)
+    flat.__name__ = f"{name}__{secrets.token_hex(8)}"
     sds = [jax.ShapeDtypeStruct(np.shape(x), jnp.result_type(x)) for x in leaves]
     lowered = jax.jit(flat, keep_unused=True, compiler_options=options).lower(*sds)
     try:  # JAX's own record of the lowering: anything unexpected and nothing is kept
@@ -322,16 +328,15 @@ def _compile(name, fn, in_tree, leaves, static, n_out, options, meanwhile=None):
         keepable = False
     if not keepable:
         return None
-    try:  # JAX's compilation cache off for this thread's compile: an executable that XLA
-        # read back from a file serializes without its code (it then fails to run)
-        from jax._src.config import enable_compilation_cache
+    try:  # this thread's compile is not written to JAX's persistent cache
+        from jax._src.config import persistent_cache_min_compile_time_secs as min_secs
 
-        jax_cache_off = enable_compilation_cache(False)
+        not_written = min_secs(float("inf"))
     except Exception:  # noqa: BLE001 - another JAX version: run as usual
         return None
     if meanwhile is not None:
         meanwhile()
-    with jax_cache_off:
+    with not_written:
         return lowered.compile().runtime_executable()
 
 

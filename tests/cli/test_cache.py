@@ -60,3 +60,15 @@ def test_second_run_loads_the_cache_and_writes_the_same_outputs(tmp_path):
     assert second == first
     # nothing new to compile for the same case: no file written or rewritten
     assert {p: p.stat().st_mtime_ns for p in cache.rglob("*")} == before
+    # the kept programs are not in JAX's own cache (an executable that it read back would be
+    # kept without its code): with their files gone, a run compiles them afresh and keeps
+    # them, and the next run reads those
+    assert not [p for p in cache.iterdir() if "propagate" in p.name or "table" in p.name]
+    for p in kept:
+        p.unlink()
+    assert _run("nesc_01", tmp_path / "c", cache) == first
+    again = sorted((cache / "exported").iterdir())
+    assert {p.name for p in again} == {p.name for p in kept}
+    before = {p: p.stat().st_mtime_ns for p in again}
+    assert _run("nesc_01", tmp_path / "d", cache) == first
+    assert {p: p.stat().st_mtime_ns for p in again} == before

@@ -284,8 +284,8 @@ _WARM = """
         for what, name in (("trace", "jaxpr_trace"), ("lower", "jaxpr_to_mlir_module"),
                            ("compile", "backend_compile")):
             if event.endswith(name + "_duration"):
-                n = str(kw.get("fun_name"))
-                seen[what].append(n[4:-1] if n.startswith("jit(") else n)
+                n = str(kw.get("fun_name"))  # "jit(propagate__<nonce>)": "propagate"
+                seen[what].append((n[4:-1] if n.startswith("jit(") else n).split("__")[0])
     jax.monitoring.register_event_duration_secs_listener(listen)
     from sixdof_jax.cli import main
     rc = main(["run", "anf_drop", "--out", sys.argv[1]])
@@ -332,7 +332,7 @@ def test_meanwhile_runs_once_between_the_lowering_and_the_compile(kept):
 
     def listen(event, secs, **kw):
         for what in ("jaxpr_to_mlir_module", "backend_compile"):
-            if event.endswith(what + "_duration") and "double" in str(kw.get("fun_name")):
+            if event.endswith(what + "_duration") and "double__" in str(kw.get("fun_name")):
                 order.append(what)
 
     def double(x):
