@@ -190,7 +190,11 @@ def load_deck(t: Table) -> TableAero:
                    else None)
     unsupported = t.string("unsupported", default="error", choices=("error", "skip"))
     tables, file_extrapolate = [], []
-    for name in _df.file_list(t, "file"):
+    names = _df.file_list(t, "file")
+    for i, name in enumerate(names):
+        if name in names[:i]:
+            raise t.error("file", f"{name!r} given twice (its coefficients would count twice)")
+    for name in names:
         p = _df.resolve(t, "file", name)
         if p.suffix.lower() == ".xml":
             if axes is not None:

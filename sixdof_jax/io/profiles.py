@@ -46,11 +46,14 @@ def read_profile(path, label: str) -> tuple[dict, dict]:
     if hdr[0] not in ALTITUDES:
         raise CaseError(f"{label}: column {hdr[0]!r}: the first column is the altitude, "
                         f"one of {', '.join(ALTITUDES)}")
-    known = (*ALTITUDES, *THERMO, *WINDS)
+    known = (*THERMO, *WINDS)
     for name in hdr[1:]:
-        if name not in known or name in ALTITUDES:
+        if name in ALTITUDES:
+            raise CaseError(f"{label}: column {name!r}: a second altitude column (the first "
+                            f"is {hdr[0]!r})")
+        if name not in known:
             raise CaseError(f"{label}: column {name!r}: not a profile column"
-                            f"{hint(name, known)}; accepted: {', '.join(known[1:])} after "
+                            f"{hint(name, known)}; accepted: {', '.join(known)} after "
                             f"the altitude")
     num = np.array([[_df.cell_number(data, ln, cells, j) for j in range(len(hdr))]
                     for ln, cells in data.rows])
@@ -98,8 +101,10 @@ def _atmosphere_table(t: Table) -> TableAtmosphere:
     want = ("T_K", "p_Pa", "rho_kg_m3") if rel == "none" else ("dT_K", "dp_rel", "drho_rel")
     wrong = [k for k in THERMO if k in cols and k not in want]
     if wrong:
+        other = "us76" if rel == "none" else "none"
         raise CaseError(f"{name}: column {wrong[0]!r}: not a profile of relative_to = "
-                        f"{rel!r} (it takes {', '.join(want)})")
+                        f"{rel!r} (it takes {', '.join(want)}; {wrong[0]} needs relative_to "
+                        f"= {other!r})")
     given = {k: cols[k] for k in want if k in cols}
     if rel == "none" and len(given) < 2:
         raise CaseError(f"{name}: {len(given)} of the columns T_K, p_Pa, rho_kg_m3; an "

@@ -184,6 +184,8 @@ BAD = {
                  r"row 3, column 'p_Pa': -5 must be > 0"),
     "unknown": ("alt_m,T_K,p_pa\n0,288,101325\n1000,281,89876\n",
                 r"column 'p_pa': not a profile column \(did you mean 'p_Pa'\?\)"),
+    "two_altitudes": ("alt_m,alt_km,T_K\n0,0,288\n1000,1,281\n",
+                      r"column 'alt_km': a second altitude column"),
     "no_altitude": ("T_K,p_Pa\n288,101325\n281,89876\n", r"column 'T_K': the first column is "
                                                          r"the altitude"),
 }

@@ -263,6 +263,10 @@ def test_case_reads_a_deck_beside_the_case_file(tmp_path):
     ('[aero]\nmodel = "table"\nfile = "decks/anf_deck.csv"\nextrapolate = "linear"\n',
      r"\[aero\] extrapolate: 'linear' is not one of 'clamp', 'error'"),
     ('[aero]\nmodel = "table"\nfile = []\n', r"\[aero\] file: must be a file name"),
+    ('[aero]\nmodel = "table"\nfile = ["decks/anf_deck.csv", "decks/anf_deck.csv"]\n',
+     r"\[aero\] file: 'decks/anf_deck.csv' given twice"),
+    ('[aero]\nmodel = "table"\nfile = "decks/example_jsbsim.xml"\naxes = "body"\n',
+     r"\[aero\] axes: a JSBSim file declares its axes"),
     ('[aero]\nmodel = "table"\nfile = "decks/anf_deck.csv"\naxis = "body"\n',
      r"\[aero\] axis: unknown key .*did you mean 'axes'"),
 ])
