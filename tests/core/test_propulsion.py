@@ -18,6 +18,7 @@ import tomllib
 from importlib import resources
 from types import SimpleNamespace
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -261,3 +262,22 @@ def test_mach_altitude_table_against_scipy_regular_grid_interpolator():
         tab, m_dry_kg=7.0)
     assert float(veh.mass(1.0)) == pytest.approx(8.0) and float(veh.mass(2.0)) == 7.0
     assert float(veh.mass_rate(1.4)) == -2.0 and float(veh.mass_rate(1.6)) == 0.0
+
+
+@pytest.mark.slow
+def test_derivative_through_the_run_with_respect_to_the_thrust_curve(tmp_path):
+    """In vacuum without gravity, with the mass flow held (a tabulated mdot column), the speed
+    is ∫ F/m dt: scaling the thrust by (1 + ε) scales it, so d v/d ε = v exactly."""
+    csv = "t_s,thrust_N,mdot_kg_s\n0,0,0\n0.5,2000,1.0\n2,1500,0.8\n3,0,0\n"
+    case = sj.parse_case(_vacuum_case(tmp_path, csv))
+    model = case.model.replace("planet.g0_m_s2", 0.0)
+    F0 = model.vehicle.thrust.F_N
+
+    def v_end(eps):
+        m = model.replace("vehicle.thrust.F_N", F0 * (1.0 + eps))
+        tr = sj.propagate(m, case.x0, dt=0.05, n_steps=70, stop_alt_m=None, scheme="standard")
+        return tr.x_end.v_B[0]
+
+    v, dv = jax.jvp(v_end, (jnp.asarray(0.0),), (jnp.asarray(1.0),))
+    assert float(dv) == pytest.approx(float(v), rel=1e-12)
+    assert float(v) > 400.0
