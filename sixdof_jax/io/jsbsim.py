@@ -4,8 +4,8 @@ What is read (``docs/decks.md`` says the same, with an example): the ``<aerodyna
 element (the root, or inside ``<fdm_config>``), its ``<axis>`` elements and in each its
 ``<function>`` elements of the form ``<product>`` of
 
-* the dynamic pressure ``aero/qbar-psf`` and the area ``metrics/Sw-sqft`` (required: a
-  force ``q S C``), and for a moment the length ``metrics/bw-ft`` (ROLL, YAW) or
+* the dynamic pressure ``aero/qbar-psf`` and the area ``metrics/Sw-sqft``, or their
+  product ``aero/qbar-area`` (required: a force ``q S C``), and for a moment the length ``metrics/bw-ft`` (ROLL, YAW) or
   ``metrics/cbarw-ft`` (PITCH), so the product is ``q S L C`` with our C;
 * optionally a rate factor: ``aero/bi2vel`` (b/2V) with ``velocities/p-aero-rad_sec`` or
   ``velocities/r-aero-rad_sec`` (also ``p-rad_sec``, ``r-rad_sec``), ``aero/ci2vel`` (c̄/2V)
@@ -156,6 +156,8 @@ def _function(fn, spec, method, where) -> CoefficientTable:
         elif p in _ANGLE and factor is None:
             factor = _ANGLE[p]
             rest.discard(p)
+    if "aero/qbar-area" in rest:  # JSBSim's q S in one property
+        rest = (rest - {"aero/qbar-area"}) | {"aero/qbar-psf", "metrics/Sw-sqft"}
     needed = {"aero/qbar-psf", "metrics/Sw-sqft"} | ({length} if length else set())
     if not needed <= rest:
         raise _Refused(f"the product lacks {', '.join(sorted(needed - rest))} (a coefficient "

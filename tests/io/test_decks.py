@@ -205,8 +205,8 @@ def test_jsbsim_3d_table_and_body_x_sign(tmp_path):
      "</tableData></table></product>", "table variable 'aero/h_b-mac-ft'"),
 ])
 def test_jsbsim_refuses_what_it_cannot_map(tmp_path, inner, msg):
-    good = ('<function name="ok"><product><property>aero/qbar-psf</property><property>'
-            'metrics/Sw-sqft</property><value>0.02</value></product></function>')
+    good = ('<function name="ok"><product><property>aero/qbar-area</property>'  # q S
+            '<value>0.02</value></product></function>')
     text = (f'<aerodynamics><axis name="DRAG">{good}<function name="bad">{inner}</function>'
             f'</axis></aerodynamics>')
     p = _write(tmp_path, "r.xml", text)
@@ -215,7 +215,7 @@ def test_jsbsim_refuses_what_it_cannot_map(tmp_path, inner, msg):
     assert '<function name="bad">' in str(e.value) and "\n" not in str(e.value)
     with pytest.warns(UserWarning, match="skipped 1 JSBSim functions"):
         (tab,) = read_jsbsim(p, "r.xml", unsupported="skip")
-    assert tab.outputs == ("C_D",)
+    assert tab.outputs == ("C_D",) and np.all(np.asarray(tab.values) == 0.02)
 
 
 def test_jsbsim_refuses_entities_and_ragged_tables(tmp_path):
