@@ -15,7 +15,52 @@ so scipy is an independent reference for the tests.
 
 from __future__ import annotations
 
-__all__ = ["clamp", "count_at_or_below", "hermite", "pchip", "pchip_slopes", "smoothstep"]
+import bisect
+import math
+
+import numpy
+
+__all__ = ["clamp", "count_at_or_below", "floats", "hermite", "pchip", "pchip_slopes",
+           "smoothstep"]
+
+
+class floats:  # noqa: N801 - used like a module, as ``xp``
+    """An array namespace for one condition on the host: scalars as Python floats.
+
+    The surrogates' ``evaluate`` and the helpers here run unchanged with ``xp=floats`` when the
+    query is one flight condition: each ``where`` is a Python conditional, each scalar a float,
+    so a call costs microseconds instead of numpy's per-operation overhead on 0-d arrays (the
+    same IEEE double arithmetic). Arrays (tables, prepared with ``numpy``) pass through
+    :meth:`asarray` unchanged; results with a length are numpy arrays (:meth:`stack`). Not for
+    vectors of conditions: use ``numpy`` there.
+    """
+
+    int32 = int
+    sin, cos, sqrt = staticmethod(math.sin), staticmethod(math.cos), staticmethod(math.sqrt)
+    abs = staticmethod(abs)
+
+    @staticmethod
+    def asarray(x, dtype=None):
+        if type(x) is float or isinstance(x, numpy.ndarray) and x.ndim:
+            return x
+        return float(x)
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+    @staticmethod
+    def logical_not(x):
+        return not x
+
+    @staticmethod
+    def stack(xs, axis=0):
+        return numpy.array(xs, dtype=float)
+
+    @staticmethod
+    def count_at_or_below(breaks, xq):
+        # the count of a sorted table's entries <= xq; NaN counts 0, as in count_at_or_below
+        return bisect.bisect_right(breaks, xq) if xq == xq else 0
 
 
 def clamp(x, lo, hi, xp):
@@ -27,7 +72,7 @@ def clamp(x, lo, hi, xp):
     x = xp.asarray(x)
     inside = (x >= lo) & (x <= hi)
     xc = xp.where(x < lo, lo, xp.where(x > hi, hi, x))
-    return xc, ~inside
+    return xc, xp.logical_not(inside)
 
 
 def _safe_div(num, den, ok, xp):
@@ -88,6 +133,9 @@ def count_at_or_below(breaks, xq, xp):
     it is unrolled for short tables (a reduction over a short minor axis is a loop of its own
     under ``vmap``). A NaN ``xq`` counts 0 (the first interval).
     """
+    own = getattr(xp, "count_at_or_below", None)  # the host namespace's bisection (floats)
+    if own is not None:
+        return own(breaks, xq)
     n = breaks.shape[0]
     if n > _UNROLL_MAX:
         return xp.sum(xq >= breaks)

@@ -113,6 +113,32 @@ def uncertainty() -> Params:
     return Params(*(RELATIVE_SIGMA[k] * numpy.abs(v) for k, v in zip(Params._fields, p)))
 
 
+class Tables(NamedTuple):
+    """What :func:`coefficients` needs of :class:`Params` that does not change between calls:
+    the five Table IX curves as one (8, 5) table with its PCHIP node slopes (one
+    :func:`oracles.interp.pchip_slopes`), and the C_Xd2 end values. A NamedTuple of arrays,
+    hence a JAX pytree: the same object serves numpy and JAX (:func:`prepare`)."""
+
+    x: Any  #: (8,) the Mach nodes
+    y: Any  #: (8, 5) node values of C_X0, C_Na, C_ma, C_mq, C_lp (``CURVES``)
+    d: Any  #: (8, 5) their PCHIP slopes
+    C_Xd2: Any  #: (2,) at the Mach numbers of ``CD_DELTA2``
+
+
+#: the order of the Table IX curves in :class:`Tables` ``y`` and ``d``
+CURVES = ("C_X0", "C_Na", "C_ma", "C_mq", "C_lp")
+
+
+def prepare(params: Params, xp=numpy) -> Tables:
+    """The :class:`Tables` of ``params`` in namespace ``xp``: the work :func:`coefficients`
+    does once per call, done once (a host oracle keeps it; in JAX it is part of the trace, so
+    derivatives with respect to the node values flow through the slopes)."""
+    x = xp.asarray(MACH_NODES)
+    # the five Table IX curves share their nodes: one (8, 5) PCHIP
+    y = xp.stack([xp.asarray(getattr(params, k)) for k in CURVES], axis=1)
+    return Tables(x=x, y=y, d=interp.pchip_slopes(x, y, xp), C_Xd2=xp.asarray(params.C_Xd2))
+
+
 def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
     """Six body-axis coefficients of one vehicle.
 
@@ -130,13 +156,15 @@ def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
         out_of_range a bool scalar, True when Mach is outside ``MACH_RANGE`` (then evaluated at
         the clamped Mach), non-finite, or alpha_t > ``ALPHA_T_MAX``.
     """
+    return evaluate(fc, prepare(params, xp), xp, v_air_B)
+
+
+def evaluate(fc, tables: Tables, xp=numpy, v_air_B=None):
+    """:func:`coefficients` from the :class:`Tables` of :func:`prepare` (the same arithmetic:
+    ``coefficients(fc, p, xp) == evaluate(fc, prepare(p, xp), xp)``)."""
     mach, off_mach = interp.clamp(fc.mach, *MACH_RANGE, xp)
-    x = xp.asarray(MACH_NODES)
-    # the five Table IX curves share their nodes: one (8, 5) PCHIP
-    fields = ("C_X0", "C_Na", "C_ma", "C_mq", "C_lp")
-    y = xp.stack([xp.asarray(getattr(params, k)) for k in fields], axis=1)
-    c = dict(zip(fields, interp.pchip(mach, x, y, xp)))
-    cxd2 = xp.asarray(params.C_Xd2)
+    c = dict(zip(CURVES, interp.hermite(mach, tables.x, tables.y, tables.d, xp)))
+    cxd2 = tables.C_Xd2
     c_xd2 = interp.smoothstep(mach, CD_DELTA2[0][0], CD_DELTA2[1][0], cxd2[0], cxd2[1], xp)
 
     v_V, w_V = direction(fc, v_air_B, xp)
@@ -150,5 +178,5 @@ def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
         c["C_ma"] * w_V + c["C_mq"] * fc.q_hat,
         -c["C_ma"] * v_V + c["C_mq"] * fc.r_hat,
     ])
-    off_alpha = ~(sin2_at <= math.sin(ALPHA_T_MAX) ** 2)
+    off_alpha = xp.logical_not(sin2_at <= math.sin(ALPHA_T_MAX) ** 2)
     return C, off_mach | off_alpha

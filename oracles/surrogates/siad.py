@@ -91,13 +91,24 @@ def cp_max(mach, gamma=GAMMA):
 
 
 def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
-    """Six body-axis coefficients of one vehicle (same contract as :func:`oracles.surrogates.anf.coefficients`).
+    """Six body-axis coefficients of one vehicle (the contract of
+    :func:`oracles.surrogates.anf.coefficients`).
 
     Returns ``(C, out_of_range)``; out_of_range is True when Mach is outside ``MACH_RANGE``
     (evaluated at the clamped Mach), non-finite, or alpha_t > ``ALPHA_T_MAX``.
     """
+    return evaluate(fc, prepare(params, xp), xp, v_air_B)
+
+
+def prepare(params: Params, xp=numpy) -> Params:
+    """The parameters as arrays of ``xp``: all :func:`evaluate` needs (nothing is tabulated;
+    the same API as :func:`oracles.surrogates.anf.prepare`)."""
+    return Params(*(xp.asarray(v) for v in params))
+
+
+def evaluate(fc, p: Params, xp=numpy, v_air_B=None):
+    """:func:`coefficients` from the prepared parameters of :func:`prepare`."""
     mach, off_mach = interp.clamp(fc.mach, *MACH_RANGE, xp)
-    p = Params(*(xp.asarray(v) for v in params))
     v_V, w_V = direction(fc, v_air_B, xp)
     s2 = v_V * v_V + w_V * w_V
 
@@ -111,5 +122,5 @@ def coefficients(fc, params: Params, xp=numpy, v_air_B=None):
         c_m_over_sin * w_V + p.C_mq * fc.q_hat,
         -c_m_over_sin * v_V + p.C_mq * fc.r_hat,
     ])
-    off_alpha = ~(s2 <= math.sin(ALPHA_T_MAX) ** 2)
+    off_alpha = xp.logical_not(s2 <= math.sin(ALPHA_T_MAX) ** 2)
     return C, off_mach | off_alpha

@@ -60,8 +60,8 @@ from oracles.jacobian import central_difference_jacobian
 from sixdof_jax._pytree import Identity
 from sixdof_jax.aero.base import Aero, AeroContext, AeroResult, walk
 from sixdof_jax.aero.errors import OracleError, OracleErrorLog
-from sixdof_jax.aero.host import (_N_FC, _batch_shape, _Calls, _failed, _reply_vector, _request,
-                                  _rows)
+from sixdof_jax.aero.host import (_STEP, Layout, _Calls, _failed, _reply_one,
+                                  _reply_vector, _request)
 
 __all__ = ["Callback", "VMAP_METHODS", "OracleError", "OracleErrorLog", "callbacks",
            "oracle_errors", "clear_oracle_errors"]
@@ -227,48 +227,56 @@ jax.tree_util.register_pytree_node(Callback, _flatten, _unflatten)
 def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
                 vmap_method: str, pose_shapes: dict, timeout_s=None):
     """The custom-JVP callback function for one oracle, its error log and settings (built per
-    trace: nothing global keeps the oracle alive beyond JAX's own compilation cache)."""
+    trace: nothing global keeps the oracle alive beyond JAX's own compilation cache).
+
+    Each ``pure_callback`` gets one argument, the inputs packed into one float64 vector
+    (:class:`~sixdof_jax.aero.host.Layout`), and returns one array."""
     ask = _Calls(timeout_s)
+    lay = Layout(pose_shapes)
     batched_mode = vmap_method != "sequential"
     has_jac = callable(getattr(oracle, "jacobian", None))
     oracle_wrt = tuple(getattr(oracle, "jacobian_wrt", ("fc",))) if has_jac else ()
     stateless = bool(getattr(oracle, "stateless", False))
 
-    def evaluate_one(fc_vec, t, step, dt, pose):
+    def evaluate_one(row):
         try:
-            return _reply_vector(ask(oracle.evaluate, _request(fc_vec, t, step, dt, pose)))
+            req = lay.request(row)
+            reply = oracle.evaluate(req) if timeout_s is None else ask(oracle.evaluate, req)
+            return _reply_one(reply)
         except Exception as e:  # noqa: BLE001 - any oracle failure is a failed step
-            log.record(oracle, np.asarray(step).item(), np.asarray(t).item(), e)
+            log.record(oracle, *lay.where(row), e)
             return _failed()
 
-    def host_evaluate(fc_vec, t, step, dt, pose):
-        if not batched_mode or np.ndim(fc_vec) == 1 and all(
-                np.ndim(v) == len(pose_shapes[k]) for k, v in pose.items()) and np.ndim(t) == 0:
-            return evaluate_one(fc_vec, t, step, dt, pose)
-        bshape = _batch_shape(fc_vec, t, step, dt, pose, pose_shapes)
-        n, fc, tb, sb, db, pb = _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape)
-        req = OracleRequest(t=tb, step=sb.astype(int), dt=db,
-                            fc=FlightCondition(*[fc[:, j] for j in range(_N_FC)]),
-                            pose=pb or None)
+    def host_evaluate(packed):
+        if packed.ndim == 1:  # one call, one row: the per-step path
+            return evaluate_one(packed)
+        bshape = packed.shape[:-1]
+        rows = packed.reshape(-1, lay.size)
+        if not batched_mode:  # batch dimensions the trace itself had: one call per row
+            return np.stack([evaluate_one(r) for r in rows]).reshape(bshape + (7,))
+        n = rows.shape[0]
         try:
-            return _reply_vector(ask(oracle.evaluate, req), n).reshape(bshape + (7,))
+            return _reply_vector(ask(oracle.evaluate, lay.batch_request(rows)),
+                                 n).reshape(bshape + (7,))
         except Exception as e:  # noqa: BLE001
-            log.record(oracle, int(sb.min()) if n else -1, float(tb.min()) if n else math.nan, e)
+            i = int(np.argmin(rows[:, _STEP])) if n else -1
+            log.record(oracle, *(lay.where(rows[i]) if n else (-1, math.nan)), e)
             return _failed(bshape)
 
-    def jac_one(fc_vec, t, step, dt, pose, groups, sources):
-        """``(Js, 1.0)``, or zero Js and ``0.0`` where the oracle failed (recorded)."""
+    def jac_one(row, groups, sources):
+        """The Js of one packed row flattened after one another, then 1.0; or zeros and 0.0
+        where the oracle failed (recorded)."""
         stage = ["oracle.jacobian()"]  # what was being asked when it failed
         try:
-            Js = jac_raw(fc_vec, t, step, dt, pose, groups, sources, stage)
+            Js = jac_raw(*lay.unpack(row), groups, sources, stage)
             bad = [g for g, Jg in zip(groups, Js) if not np.all(np.isfinite(Jg))]
             if bad:
                 raise ValueError(f"non-finite derivatives with respect to {', '.join(bad)}")
-            return Js, 1.0
+            return np.concatenate([Jg.reshape(-1) for Jg in Js] + [np.ones(1)])
         except Exception as e:  # noqa: BLE001 - as for evaluate: a failed step, recorded
-            log.record(oracle, np.asarray(step).item(), np.asarray(t).item(), e,
-                       context=f"Jacobian ({stage[-1]})")
-            return [np.zeros((6,) + _group_shape(g, pose_shapes)) for g in groups], 0.0
+            log.record(oracle, *lay.where(row), e, context=f"Jacobian ({stage[-1]})")
+            n = sum(math.prod((6,) + _group_shape(g, pose_shapes)) for g in groups)
+            return np.zeros(n + 1)
 
     def jac_raw(fc_vec, t, step, dt, pose, groups, sources, stage):
         req = _request(fc_vec, t, step, dt, pose)
@@ -300,7 +308,7 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
                 dtx = vals["dt"][0] if "dt" in vals else dt
                 px = {k: (vals[f"pose.{k}"].reshape(pose_shapes[k]) if f"pose.{k}" in vals else v)
                       for k, v in pose.items()}
-                r = _reply_vector(ask(oracle.evaluate, _request(fcx, tx, step, dtx, px)))
+                r = _reply_one(ask(oracle.evaluate, _request(fcx, tx, step, dtx, px)))
                 if r[6] == STATUS_FAILED:
                     raise RuntimeError("evaluate() answered with the failed status at a "
                                        "finite-difference point")
@@ -319,9 +327,9 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
 
     @jax.custom_jvp
     def call(fc_vec, t, step, dt, pose):
-        out_shape = jax.ShapeDtypeStruct(jnp.shape(fc_vec)[:-1] + (7,), jnp.float64)
-        return jax.pure_callback(host_evaluate, out_shape, fc_vec, t, step, dt, pose,
-                                 vmap_method=vmap_method)
+        packed = _pack(fc_vec, t, step, dt, pose, pose_shapes)
+        out_shape = jax.ShapeDtypeStruct(packed.shape[:-1] + (7,), jnp.float64)
+        return jax.pure_callback(host_evaluate, out_shape, packed, vmap_method=vmap_method)
 
     def call_jvp(primals, tangents):
         fc_vec, t, step, dt, pose = primals
@@ -364,28 +372,28 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
             f"differentiate with respect to what {name!r} depends on")
 
     def _jacobian_callback(groups, sources):
-        # the Jacobians, then a flag: 1.0 where the oracle gave them, 0.0 where it failed
-        shapes = [jax.ShapeDtypeStruct((6,) + _group_shape(g, pose_shapes), jnp.float64)
-                  for g in groups] + [jax.ShapeDtypeStruct((), jnp.float64)]
+        # the Jacobians, then a flag: 1.0 where the oracle gave them, 0.0 where it failed;
+        # one packed argument in, one flat vector out
+        shapes = [(6,) + _group_shape(g, pose_shapes) for g in groups]
+        ends = np.cumsum([math.prod(s) for s in shapes]).tolist()
+        size = ends[-1] + 1
 
-        def host(fc_vec, t, step, dt, pose):
-            bshape = _batch_shape(fc_vec, t, step, dt, pose, pose_shapes)
-            if bshape == ():
-                Js, ok = jac_one(fc_vec, t, step, dt, pose, groups, sources)
-                return [*Js, np.float64(ok)]
-            n, fc, tb, sb, db, pb = _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape)
-            rows = [jac_one(fc[i], tb[i], sb[i], db[i], {k: v[i] for k, v in pb.items()},
-                            groups, sources) for i in range(n)]
-            rows = [[*Js, np.float64(ok)] for Js, ok in rows]
-            return [np.stack([r[j] for r in rows]).reshape(bshape + s.shape)
-                    for j, s in enumerate(shapes)]
+        def host(packed):
+            if packed.ndim == 1:
+                return jac_one(packed, groups, sources)
+            rows = packed.reshape(-1, lay.size)
+            return np.stack([jac_one(r, groups, sources) for r in rows]).reshape(
+                packed.shape[:-1] + (size,))
 
         @jax.custom_jvp
         def jac(fc_vec, t, step, dt, pose):
-            bs = jnp.shape(fc_vec)[:-1]
-            return jax.pure_callback(
-                host, [jax.ShapeDtypeStruct(bs + s.shape, s.dtype) for s in shapes],
-                fc_vec, t, step, dt, pose, vmap_method=vmap_method)
+            packed = _pack(fc_vec, t, step, dt, pose, pose_shapes)
+            bs = packed.shape[:-1]
+            flat = jax.pure_callback(host, jax.ShapeDtypeStruct(bs + (size,), jnp.float64),
+                                     packed, vmap_method=vmap_method)
+            starts = [0] + ends[:-1]
+            return [flat[..., a:b].reshape(bs + s) for a, b, s in zip(starts, ends, shapes)] + [
+                flat[..., size - 1]]
 
         def jac_jvp(primals, tangents):
             if any(not isinstance(v, SymbolicZero) for v in jax.tree.leaves(
@@ -401,6 +409,21 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
         return jac
 
     return call
+
+
+def _pack(fc_vec, t, step, dt, pose, pose_shapes):
+    """The one float64 argument of a callback: ``[fc, t, step, dt, pose leaves]`` along the
+    last axis (:class:`~sixdof_jax.aero.host.Layout`), batch dimensions broadcast first."""
+    head = [jnp.asarray(fc_vec, float), jnp.asarray(t, float)[..., None],
+            jnp.asarray(step).astype(float)[..., None], jnp.asarray(dt, float)[..., None]]
+    # in the Layout's order (pose_shapes'), not the dict's: a dict that went through a JAX
+    # transformation comes back with its keys sorted
+    leaves = [(jnp.asarray(pose[k], float), tuple(s)) for k, s in pose_shapes.items()]
+    batch = np.broadcast_shapes(*[jnp.shape(a)[:-1] for a in head],
+                                *[jnp.shape(v)[:jnp.ndim(v) - len(s)] for v, s in leaves])
+    parts = [jnp.broadcast_to(a, batch + jnp.shape(a)[-1:]) for a in head]
+    parts += [jnp.broadcast_to(v, batch + s).reshape(batch + (math.prod(s),)) for v, s in leaves]
+    return jnp.concatenate(parts, axis=-1)
 
 
 _FAILED_ROW = np.array([np.nan] * 6 + [STATUS_FAILED], dtype=float)

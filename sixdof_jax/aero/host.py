@@ -1,6 +1,14 @@
-"""The host side of the callback bridge (:mod:`sixdof_jax.aero.callback`), in numpy: a request
-from the flat arguments, a reply checked and flattened to ``[C (6), status]``, the batched
-arguments as rows, and each oracle call under an optional timeout (a daemon thread)."""
+"""The host side of the callback bridge (:mod:`sixdof_jax.aero.callback`), in numpy: the one
+packed argument of each call unpacked into a request, a reply checked and flattened to
+``[C (6), status]``, the batched arguments as rows, and each oracle call under an optional
+timeout (a daemon thread).
+
+The packed argument (:class:`Layout`): one float64 vector per call (its batch dimensions
+first), ``[fc (12), t, step, dt, pose leaves flattened in the order of the pose]``; the step
+index travels as a double (exact below 2**53). One argument because each argument of a
+``jax.pure_callback`` costs a ``device_put`` on the way out (docs/speed.md, "The callback
+bridge").
+"""
 
 from __future__ import annotations
 
@@ -15,35 +23,94 @@ from oracles.interface import (FLIGHT_CONDITION_FIELDS, STATUS_FAILED, FlightCon
 from sixdof_jax.aero.errors import OracleTimeout
 
 _N_FC = len(FLIGHT_CONDITION_FIELDS)
+_T, _STEP, _DT = _N_FC, _N_FC + 1, _N_FC + 2  # where t, step and dt sit in a packed row
+_N_HEAD = _N_FC + 3
+_STATUSES = (0, 1, 2)  # 0 ok, 1 out of range, 2 failed
 
+
+class Layout:
+    """Where each input sits in a packed row: ``fc`` (12), ``t``, ``step``, ``dt``, then each
+    pose leaf (``pose_shapes``: name -> shape, in the pose's order) flattened."""
+
+    def __init__(self, pose_shapes: dict):
+        self.pose_shapes = {k: tuple(s) for k, s in pose_shapes.items()}
+        self.slices, o = {}, _N_HEAD
+        for k, s in self.pose_shapes.items():
+            n = math.prod(s)
+            self.slices[k] = (o, o + n, s)
+            o += n
+        self.size = o
+
+    def request(self, row: np.ndarray) -> OracleRequest:
+        """The request of one packed row (shape (size,)): one conversion to Python floats."""
+        v = row.tolist()
+        pose = ({k: row[a:b].reshape(s) for k, (a, b, s) in self.slices.items()}
+                if self.slices else None)
+        return OracleRequest(t=v[_T], step=int(v[_STEP]), dt=v[_DT],
+                             fc=FlightCondition._make(v[:_N_FC]), pose=pose)
+
+    def where(self, row) -> tuple[int, float]:
+        """(step, t) of a packed row (shape (size,)), for the error log."""
+        return int(row[_STEP]), float(row[_T])
+
+    def unpack(self, row: np.ndarray):
+        """``(fc_vec, t, step, dt, pose)`` of one packed row, as numpy values."""
+        pose = {k: row[a:b].reshape(s) for k, (a, b, s) in self.slices.items()}
+        return row[:_N_FC], row[_T], np.int64(row[_STEP]), row[_DT], pose
+
+    def batch_request(self, rows: np.ndarray) -> OracleRequest:
+        """The array-valued request of packed rows of shape (B, size): fields of shape (B,)."""
+        pose = {k: rows[:, a:b].reshape((rows.shape[0],) + s)
+                for k, (a, b, s) in self.slices.items()}
+        return OracleRequest(t=rows[:, _T], step=rows[:, _STEP].astype(int), dt=rows[:, _DT],
+                             fc=FlightCondition(*rows[:, :_N_FC].T), pose=pose or None)
 
 
 def _request(fc_vec, t, step, dt, pose) -> OracleRequest:
     fc = FlightCondition(*np.asarray(fc_vec, dtype=float).tolist())
     pose = {k: np.asarray(v) for k, v in pose.items()} or None
-    return OracleRequest(t=np.asarray(t).item(), step=int(np.asarray(step).item()),
-                         dt=np.asarray(dt).item(), fc=fc, pose=pose)
+    return OracleRequest(t=float(t), step=int(step), dt=float(dt), fc=fc, pose=pose)
+
+
+def _reply_one(reply) -> np.ndarray:
+    """``[C (6), status]`` of one reply, checked (the bridge's per-call path)."""
+    if type(reply) is not OracleReply:
+        reply = OracleReply(*reply) if isinstance(reply, tuple) else OracleReply(C=reply)
+    C = reply.C
+    if type(C) is not np.ndarray or C.dtype != np.float64:
+        C = np.asarray(C, dtype=float)
+    if C.size != 6:
+        raise ValueError(f"oracle returned coefficients of shape {C.shape}; expected (6,)")
+    status = reply.status
+    if type(status) is not int:
+        s = np.asarray(status, dtype=float)
+        if s.shape != ():
+            raise ValueError(f"oracle returned a status of shape {s.shape}; expected ()")
+        status = float(s)
+    if status not in _STATUSES:
+        raise ValueError(f"oracle returned status {reply.status!r}; a status is 0 (ok), "
+                         "1 (out of range) or 2 (failed)")
+    c = C.reshape(6).tolist()
+    if status != STATUS_FAILED and not all(map(math.isfinite, c)):
+        raise ValueError("oracle returned non-finite coefficients with a status other than "
+                         "failed")
+    c.append(status)
+    return np.array(c, dtype=float)
 
 
 def _reply_vector(reply, n=None) -> np.ndarray:
     """``[C (6), status]``, or (n, 7) for a batched reply whose ``C`` is (6, n)."""
+    if n is None:
+        return _reply_one(reply)
     if not isinstance(reply, OracleReply):
         reply = OracleReply(*reply) if isinstance(reply, tuple) else OracleReply(C=reply)
     C = np.asarray(reply.C, dtype=float)
     status = np.asarray(reply.status, dtype=float)
-    if n is None:
-        C = C.reshape(-1)
-        if C.shape != (6,):
-            raise ValueError(f"oracle returned coefficients of shape {C.shape}; expected (6,)")
-        if status.shape != ():
-            raise ValueError(f"oracle returned a status of shape {status.shape}; expected ()")
-        out = np.concatenate([C, [float(status)]])
-    else:
-        if C.shape != (6, n):
-            raise ValueError(f"batched oracle returned coefficients of shape {C.shape}; "
-                             f"expected (6, {n}) (one row per coefficient)")
-        out = np.concatenate([C.T, np.broadcast_to(status, (n,))[:, None]], axis=1)
-    if not np.all(np.isin(out[..., 6], (0.0, 1.0, 2.0))):  # 0 ok, 1 out of range, 2 failed
+    if C.shape != (6, n):
+        raise ValueError(f"batched oracle returned coefficients of shape {C.shape}; "
+                         f"expected (6, {n}) (one row per coefficient)")
+    out = np.concatenate([C.T, np.broadcast_to(status, (n,))[:, None]], axis=1)
+    if not np.all(np.isin(out[..., 6], _STATUSES)):
         raise ValueError(f"oracle returned status {reply.status!r}; a status is 0 (ok), "
                          "1 (out of range) or 2 (failed)")
     if not np.all(np.isfinite(out[..., :6])[out[..., 6] != STATUS_FAILED]):
@@ -93,19 +160,3 @@ class _Calls:
         if "error" in box:
             raise box["error"]
         return box["value"]
-
-
-def _batch_shape(fc_vec, t, step, dt, pose, pose_shapes):
-    shapes = [np.shape(fc_vec)[:-1], np.shape(t), np.shape(step), np.shape(dt)]
-    shapes += [np.shape(v)[: np.ndim(v) - len(pose_shapes[k])] for k, v in pose.items()]
-    return np.broadcast_shapes(*shapes)
-
-
-def _rows(fc_vec, t, step, dt, pose, pose_shapes, bshape):
-    """The batched arguments broadcast to ``bshape`` and flattened to (B, ...)."""
-    n = math.prod(bshape)
-    fc = np.broadcast_to(np.asarray(fc_vec, float), bshape + (_N_FC,)).reshape(n, _N_FC)
-    t, step, dt = (np.broadcast_to(np.asarray(a), bshape).reshape(n) for a in (t, step, dt))
-    pose = {k: np.broadcast_to(np.asarray(v), bshape + pose_shapes[k])
-            .reshape((n,) + pose_shapes[k]) for k, v in pose.items()}
-    return n, fc, t, step, dt, pose
