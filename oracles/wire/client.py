@@ -53,16 +53,21 @@ class WireClient:
         run: the run key sent in ``hello``: the server keeps this session's checkpoints under
             it, and a later session restores them only with the same key (``None``: the
             server's id of this session, so no other session can restore them).
+        binary: send each step without a pose as a binary frame when the server's ``hello``
+            offers them (``"binary": 1``, docs/wire.md "Binary step frames"); ``False``: JSON
+            only. The answers are the same doubles either way.
 
     Attributes:
         hello: the server's handshake reply (backend name, ``stateless``, ``jacobian``, ...).
+        binary: whether steps without a pose go as binary frames (asked and offered).
         t_encode, t_socket: accumulated seconds spent encoding/decoding and on the socket.
 
     Raises:
         ServerGone: no server, or the handshake failed; WireError: the server refused us.
     """
 
-    def __init__(self, address, *, token=None, timeout=60.0, connect_timeout=10.0, run=None):
+    def __init__(self, address, *, token=None, timeout=60.0, connect_timeout=10.0, run=None,
+                 binary=True):
         self.host, self.port = parse_address(address)
         self.url = f"tcp://{self.host}:{self.port}"
         self.timeout = timeout
@@ -82,6 +87,8 @@ class WireClient:
         if run is not None:
             hello["run"] = str(run)
         self.hello = self.call(hello, timeout=connect_timeout)
+        offered = self.hello.get("binary")
+        self.binary = bool(binary) and type(offered) is int and offered == P.BINARY
 
     def call(self, msg: dict, *, timeout=None, what=None) -> dict:
         """Send ``msg`` and return the reply of the same type (thread-safe: one exchange at a
@@ -93,11 +100,13 @@ class WireClient:
         with self._lock:
             return self._call(msg, timeout=timeout, what=what)
 
-    def _call(self, msg: dict, *, timeout=None, what=None) -> dict:
+    def _call(self, msg: dict, *, timeout=None, what=None, data=None) -> dict:
+        """One exchange: ``msg`` (or its frame ``data``, already encoded) and the reply."""
         timeout = self.timeout if timeout is None else timeout
         what = what or msg["type"]
         t0 = time.perf_counter()
-        data = P.encode(msg)
+        if data is None:
+            data = P.encode(msg)
         t1 = time.perf_counter()
         try:
             self.sock.settimeout(timeout)
@@ -156,13 +165,23 @@ class WireClient:
         with ``C`` (NaN where the server sent null) and, if asked, ``J``."""
         msg = {"type": "step", "step": int(step), "t": float(request.t),
                "dt": float(request.dt), "fc": [float(v) for v in request.fc]}
+        data = None
         if request.pose:
             msg["pose"] = {k: np.asarray(v, dtype=float).tolist() for k, v in request.pose.items()}
+        elif self.binary:
+            t0 = time.perf_counter()
+            data = P.encode_step_binary(msg["step"], msg["t"], msg["dt"], msg["fc"], jacobian)
+            self.t_encode += time.perf_counter() - t0
         if jacobian:
             msg["jacobian"] = True
-        reply = self.call(msg, what=f"step {step}")
+        with self._lock:
+            reply = self._call(msg, what=f"step {step}", data=data)
         try:
-            reply["C"] = P.floats_or_nan(reply.get("C"), 6, "step.C")
+            if isinstance(reply, P.Binary):  # already doubles (NaN where non-finite)
+                if len(reply["C"]) != 6:
+                    raise P.ProtocolError("field", "step.C must hold 6 numbers")
+            else:
+                reply["C"] = P.floats_or_nan(reply.get("C"), 6, "step.C")
             if reply.get("step") != step:
                 raise P.ProtocolError("field", f"reply for step {reply.get('step')!r}")
             if jacobian:

@@ -4,6 +4,11 @@ A frame is a 4-byte big-endian unsigned length ``N`` followed by ``N`` bytes of 
 object with a ``"type"`` member. ``N`` is at most :data:`MAX_FRAME_BYTES`. Floats are JSON
 numbers (Python's ``repr`` round-trips every double exactly); a non-finite value is sent as
 ``null`` (JSON has no NaN). Nothing is ever unpickled or evaluated.
+
+Binary step frames (format :data:`BINARY`, offered by a server's ``hello``): a ``step`` without
+a pose, and its reply, as fixed little-endian records of doubles whose body starts with a zero
+byte (never the start of JSON): :func:`encode_step_binary`, :func:`encode_reply_binary`;
+:func:`decode` reads both kinds of body. JSON stays the protocol's form for everything else.
 """
 
 from __future__ import annotations
@@ -14,14 +19,24 @@ import socket
 import struct
 import time
 
-__all__ = ["PROTOCOL", "VERSION", "MAX_FRAME_BYTES", "TYPES", "ProtocolError", "encode",
-           "decode", "send", "recv", "floats", "floats_or_nan", "check", "is_number"]
+__all__ = ["PROTOCOL", "VERSION", "BINARY", "MAX_FRAME_BYTES", "TYPES", "ProtocolError",
+           "Binary", "encode", "encode_step_binary", "encode_reply_binary", "decode", "send",
+           "recv", "floats", "floats_or_nan", "check", "is_number"]
 
 PROTOCOL = "sixdof-wire"
 VERSION = 1
+#: the binary step frames' format, as a server's ``hello`` offers it (``"binary": 1``)
+BINARY = 1
 MAX_FRAME_BYTES = 1 << 20  #: 1 MiB: a step message is ~1 kB; anything larger is hostile
 TYPES = ("hello", "init", "step", "checkpoint", "restore", "bye", "error")
 _HEADER = struct.Struct(">I")
+_N_FC = 12
+#: binary step request: b"\0q", step (int64), t, dt, fc (12 doubles), flags (bit 0: jacobian)
+_BIN_STEP = struct.Struct("<2sqdd12dB")
+#: binary step reply: b"\0r", step, C (6 doubles, NaN allowed), status (int8), flags (bit 0:
+#: cached, bit 1: J follows as 72 doubles, row-major 6 x 12)
+_BIN_REPLY = struct.Struct("<2sq6dbB")
+_BIN_J = struct.Struct("<72d")
 
 
 class ProtocolError(Exception):
@@ -56,16 +71,81 @@ def encode(msg: dict) -> bytes:
     return _HEADER.pack(len(body)) + body
 
 
+class Binary(dict):
+    """A message that arrived in a binary frame (a dict like the JSON one): the server answers
+    it in a binary frame too, where the reply has one."""
+
+
+def encode_step_binary(step: int, t: float, dt: float, fc, jacobian: bool = False) -> bytes:
+    """One binary ``step`` frame (no pose). Non-finite values are sent as they are: the server
+    refuses them as it refuses them in JSON (``field``).
+
+    Raises:
+        ProtocolError: ``step`` is not an int64 or ``fc`` has not 12 values.
+    """
+    try:
+        body = _BIN_STEP.pack(b"\0q", step, t, dt, *fc, 1 if jacobian else 0)
+    except struct.error as e:
+        raise ProtocolError("field", f"a binary step holds an int64 step, t, dt and 12 fc "
+                                     f"values: {e}") from None
+    return _HEADER.pack(len(body)) + body
+
+
+def encode_reply_binary(msg: dict) -> bytes | None:
+    """The binary frame of a ``step`` reply, or ``None`` when it has what a binary reply does
+    not carry (diagnostics, any other member): then it goes as JSON."""
+    if msg.get("type") != "step" or msg.get("diagnostics") or \
+            not set(msg) <= {"type", "step", "C", "status", "diagnostics", "cached", "J"}:
+        return None
+    C, J = msg.get("C"), msg.get("J")
+    try:
+        flags = (1 if msg.get("cached") else 0) | (2 if J is not None else 0)
+        body = _BIN_REPLY.pack(b"\0r", msg["step"], *C, msg["status"], flags)
+        if J is not None:
+            body += _BIN_J.pack(*(x for row in J for x in row))
+    except (struct.error, TypeError, KeyError):
+        return None
+    return _HEADER.pack(len(body)) + body
+
+
+def _decode_binary(body: bytes) -> Binary:
+    tag = body[:2]
+    if tag == b"\0q" and len(body) == _BIN_STEP.size:
+        _, step, t, dt, *rest = _BIN_STEP.unpack(body)
+        flags = rest.pop()
+        if flags & ~1:
+            raise ProtocolError("field", f"binary step flags {flags:#x}: only bit 0 (jacobian)")
+        return Binary(type="step", step=step, t=t, dt=dt, fc=rest, jacobian=bool(flags & 1))
+    if tag == b"\0r" and len(body) in (_BIN_REPLY.size, _BIN_REPLY.size + _BIN_J.size):
+        _, step, *C, status, flags = _BIN_REPLY.unpack_from(body)
+        msg = Binary(type="step", step=step, C=C, status=status, cached=bool(flags & 1),
+                     diagnostics={})
+        if (flags & 2) != (len(body) > _BIN_REPLY.size) * 2 or flags & ~3:
+            raise ProtocolError("binary", f"binary reply flags {flags:#x} do not match its "
+                                          f"length {len(body)}")
+        if flags & 2:
+            J = _BIN_J.unpack_from(body, _BIN_REPLY.size)
+            msg["J"] = [list(J[i * _N_FC:(i + 1) * _N_FC]) for i in range(6)]
+        return msg
+    raise ProtocolError("binary", f"binary frame of {len(body)} bytes with tag {tag!r}: a binary "
+                                  f"step is {_BIN_STEP.size} bytes tagged b'\\0q', a reply "
+                                  f"{_BIN_REPLY.size} (or {_BIN_REPLY.size + _BIN_J.size} with "
+                                  f"J) tagged b'\\0r'")
+
+
 def _no_constants(name):
     raise ValueError(f"{name} is not JSON")
 
 
 def decode(body: bytes) -> dict:
-    """The message of one frame body.
+    """The message of one frame body (JSON, or a binary step frame: a :class:`Binary`).
 
     Raises:
-        ProtocolError: not UTF-8 JSON, not an object, or an unknown ``type``.
+        ProtocolError: not UTF-8 JSON, not an object, or an unknown ``type``; a malformed
+            binary frame (code ``binary``).
     """
+    if body[:1] == b"\0":
+        return _decode_binary(body)
     try:
         msg = json.loads(body.decode("utf-8"), parse_constant=_no_constants)
     except (UnicodeDecodeError, ValueError, RecursionError) as e:
@@ -129,9 +209,11 @@ def recv(sock: socket.socket, *, timeout: float | None, frame_timeout: float | N
     return decode(_recv_exact(sock, n, deadline))
 
 
-def send(sock: socket.socket, msg: dict, *, timeout: float | None = None) -> int:
-    """Encode and send one message; returns the bytes sent."""
-    data = encode(msg)
+def send(sock: socket.socket, msg: dict, *, timeout: float | None = None,
+         binary: bool = False) -> int:
+    """Encode and send one message (``binary``: as a binary reply where it can be one); returns
+    the bytes sent."""
+    data = (encode_reply_binary(msg) if binary else None) or encode(msg)
     sock.settimeout(timeout)
     sock.sendall(data)
     return len(data)

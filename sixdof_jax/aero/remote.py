@@ -39,6 +39,8 @@ class RemoteOracle:
             ``None``: the session's own, so no other session can restore them). Kept across
             :meth:`connect`; :meth:`bind_run` sets it later (the coupled driver binds its run's
             fingerprint, docs/wire.md "checkpoint and restore").
+        binary: steps without a pose as binary frames where the server offers them (default;
+            the same doubles as JSON, docs/wire.md "Binary step frames"); ``False``: JSON only.
 
     Attributes:
         stateless: as the server reports for its backend.
@@ -53,7 +55,7 @@ class RemoteOracle:
 
     def __init__(self, address, *, token=None, token_file=None, timeout=60.0,
                  connect_timeout=10.0, config=None, first_step=0, keep_diagnostics=1 << 16,
-                 prefetch_jacobian=False, run_key=None):
+                 prefetch_jacobian=False, run_key=None, binary=True):
         if token is None and token_file is not None:
             with open(token_file) as fh:
                 token = fh.read().strip()
@@ -64,6 +66,7 @@ class RemoteOracle:
         self.diagnostics: OrderedDict[int, dict] = OrderedDict()
         self._keep = keep_diagnostics
         self.run_key = run_key
+        self.binary = bool(binary)
         self.client = None
         self.connect(address, config=config, first_step=first_step)
 
@@ -80,7 +83,8 @@ class RemoteOracle:
         self.failure = None
         self._session = (config, first_step)
         self.client = WireClient(address, token=self._token, timeout=self._timeout,
-                                 connect_timeout=self._connect_timeout, run=self.run_key)
+                                 connect_timeout=self._connect_timeout, run=self.run_key,
+                                 binary=self.binary)
         stateless = bool(self.client.hello.get("stateless", False))
         if hasattr(self, "stateless") and stateless != self.stateless:
             self.client.close()

@@ -200,7 +200,8 @@ class OracleServer:
                 except InjectRawReply as e:
                     conn.sendall(e.data)
                     break
-                P.send(conn, reply, timeout=self.frame_timeout)
+                # a binary step is answered in a binary frame where the reply fits one
+                P.send(conn, reply, timeout=self.frame_timeout, binary=isinstance(msg, P.Binary))
                 if reply["type"] == "bye":
                     break
         except _Fatal as e:
@@ -301,7 +302,8 @@ class OracleServer:
             state["hello"] = True
         state["run"] = run
         return {"type": "hello", "protocol": P.PROTOCOL, "version": P.VERSION,
-                "backend": self.name, "max_frame_bytes": P.MAX_FRAME_BYTES, **self.backend_info}
+                "backend": self.name, "max_frame_bytes": P.MAX_FRAME_BYTES, "binary": P.BINARY,
+                **self.backend_info}
 
     def _init(self, msg, state):
         if state["session"] is not None:
