@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # a coupled run (the driver's compile): ~20-50 s
+
 P_INF, T_INF = 101325.0, 288.15          # anf_rcs_pulse's constant air
 GAMMA, A_T, P0_REF, T0_REF = 1.4, 2.0e-6, 2.0e6, 300.0
 K_UP, K_DOWN, DT, K = 1.0e9, 2.0e9, 4.4079e-4, 4
