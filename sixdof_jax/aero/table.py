@@ -33,6 +33,12 @@ aeroballistic axes the rates rotate with the frame, ``q̂' = q̂ cφ' − r̂ s�
 ``beta`` [rad] (JSBSim's linear derivative terms). A damping derivative is a table times a
 rate: ``C_M*q_hat`` is C_mq.
 
+Zero yaw: an aeroballistic table in α_t gives its crossflow-plane coefficients ``f(α_t)``
+(``C_Y C_N C_M C_LN``) as ``f(α_t)/sin α_t`` times ``v/V``, ``w/V`` (the same numbers), and
+below sin α_t = 1e-9 as the table's slope ``df/dα_t`` at 0 times them: smooth through zero
+yaw, with the derivative C_Nα there (α_t itself has none at zero). Such coefficients must
+vanish at α_t = 0 (a crossflow force has no direction without crossflow).
+
 Outside a table's grid the query is clamped to it, axis by axis; ``extrapolate = "clamp"``
 reports the step as out of range (``STATUS_OUT_OF_RANGE``: counted in the trajectory's
 ``n_out_of_range``, a warning of ``sixdof run``), ``"error"`` as failed (``STATUS_FAILED``:
@@ -147,6 +153,30 @@ def _safe_unit2(a, b):
     return jnp.where(ok, a * inv, 0.0), jnp.where(ok, b * inv, 1.0)
 
 
+#: the aeroballistic slots that point in the crossflow plane
+_CROSS = ("C_Y", "C_N", "C_M", "C_LN")
+#: below this sin α_t the crossflow ratio is the table's slope at α_t = 0
+_SMALL_SIN = 1e-9
+
+
+def _cross_outputs(tab) -> tuple:
+    """Indices of an aeroballistic table's unfactored crossflow-plane outputs, when the table
+    is in α_t (these vanish with α_t; written as ``f(α_t)/sin α_t`` times v/V, w/V)."""
+    if tab.axes != "aeroballistic" or "alpha_t" not in tab.variables:
+        return ()
+    return tuple(i for i, name in enumerate(tab.outputs)
+                 if split_output(name)[1] is None and name in _CROSS)
+
+
+def _slope_at_zero_yaw(tab, query):
+    """d(outputs)/dα_t at α_t = 0, the other coordinates as queried (the limit of
+    ``f(α_t)/sin α_t``)."""
+    a0 = jnp.zeros_like(jnp.asarray(query["alpha_t"], dtype=float))
+    _, d0 = jax.jvp(lambda a: tab.evaluate(dict(query, alpha_t=a))[0], (a0,),
+                    (jnp.ones_like(a0),))
+    return d0
+
+
 def _to_body(axes: str, c: list, fc, s_phi, c_phi):
     """The six slots of ``axes`` (module docstring) as body coefficients."""
     if axes == "body":
@@ -194,19 +224,35 @@ class TableAero(Aero):
                         r_hat=fc.q_hat * s_phi + fc.r_hat * c_phi)
         slots: dict[str, list] = {}
         outside = jnp.asarray(False)
+        # aeroballistic crossflow-plane coefficients of tables in α_t, divided by sin α_t
+        # (then multiplied by v/V, w/V: smooth, with the right derivative at zero yaw)
+        ratios = {k: jnp.zeros(()) for k in _CROSS}
+        s2 = vV * vV + wV * wV
+        small = s2 < _SMALL_SIN**2
+        sin_t = jnp.sqrt(jnp.where(small, 1.0, s2))  # sin α_t (1 where not used: no NaN)
         for tab in self.tables:
             vals, out = tab.evaluate(query)
             outside = outside | out
             acc = slots.setdefault(tab.axes, [jnp.zeros(()) for _ in range(6)])
             factors = ab_rates if tab.axes == "aeroballistic" else body_rates
+            cross = _cross_outputs(tab)
+            if cross:
+                d0 = _slope_at_zero_yaw(tab, query)
             for i, name in enumerate(tab.outputs):
                 slot, factor = split_output(name)
+                if i in cross:
+                    ratios[slot] = ratios[slot] + jnp.where(small, d0[i], vals[i] / sin_t)
+                    continue
                 term = vals[i] if factor is None else vals[i] * factors[factor]
                 k = SLOTS[tab.axes].index(slot)
                 acc[k] = acc[k] + term
         C = jnp.zeros(6)
         for axes, c in slots.items():
             C = C + _to_body(axes, c, fc, s_phi, c_phi)
+        if any(_cross_outputs(t) for t in self.tables):
+            rY, rN, rM, rLN = (ratios[k] for k in _CROSS)
+            C = C + jnp.stack([0.0 * vV, rY * wV - rN * vV, rY * vV + rN * wV, 0.0 * vV,
+                               rM * wV + rLN * vV, -rM * vV + rLN * wV])
         bad = STATUS_FAILED if self.extrapolate == "error" else STATUS_OUT_OF_RANGE
         status = jnp.where(outside, bad, STATUS_OK).astype(jnp.int32)
         return AeroResult(C=C, status=status)

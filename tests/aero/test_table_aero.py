@@ -84,6 +84,42 @@ def test_aeroballistic_axes_against_the_crossflow(alpha, beta):
     np.testing.assert_allclose(C[4:], [m * a_t * w / cross, -m * a_t * v / cross], atol=1e-13)
 
 
+def _fc_of(vB):
+    """The flight condition of the air-relative body velocity ``vB`` (as core/airdata.py)."""
+    from sixdof_jax.core.rotations import safe_atan2, safe_norm
+
+    V = safe_norm(vB)
+    return FlightCondition(mach=V / 340.0, alpha=safe_atan2(vB[2], vB[0]),
+                           beta=jnp.arcsin(vB[1] / V), alpha_t=safe_atan2(safe_norm(vB[1:]),
+                                                                          vB[0]),
+                           Q=1e4, rho=1.2, a=340.0, V=V, Re=1e6, p_hat=0.0, q_hat=0.0,
+                           r_hat=0.0)
+
+
+def test_aeroballistic_deck_is_smooth_through_zero_yaw():
+    """At exactly zero yaw the Jacobian in the crossflow is the table's slope (C_Na, C_ma),
+    as the aeroballistic model's (sixdof_jax/aero/aeroballistic.py, written in v/V, w/V);
+    the values run on continuously through the small-yaw switch."""
+    from sixdof_jax.aero.aeroballistic import Aeroballistic
+
+    k, m = 12.0, -3.0
+    at = np.radians([0.0, 10.0, 20.0])
+    tab = CoefficientTable.create([at], np.stack([k * at, m * at], axis=1), ["alpha_t"],
+                                  ["C_N", "C_M"], axes="aeroballistic")
+    ref = Aeroballistic(C_X0=0.0, C_Na=k, C_ma=m)
+
+    def C(model, vB):
+        return model(_fc_of(vB), AeroContext(t=0.0, step=0, dt=1e-3, v_air_B=vB)).C
+
+    jac = jax.jit(jax.jacfwd(C, argnums=1))
+    for vB in (jnp.array([600.0, 0.0, 0.0]), jnp.array([600.0, 1e-3, -2e-3])):
+        np.testing.assert_allclose(np.asarray(jac(deck(tab), vB)), np.asarray(jac(ref, vB)),
+                                   rtol=1e-6, atol=1e-12)
+    f = jax.jit(lambda w: C(deck(tab), jnp.array([600.0, 0.0, w]))[2])
+    for w in (6e-7, 5.9e-7, 1e-5):  # sin α_t = w/V about the switch at 1e-9, and above
+        np.testing.assert_allclose(float(f(w)), k * w / 600.0, rtol=1e-8)
+
+
 def test_damping_tables_are_rates_times_derivatives_in_any_axes():
     fc, _ = _fc(alpha=0.07, beta=0.11, p=0.02, q=-0.01, r=0.03)
     for axes in ("body", "aeroballistic"):
