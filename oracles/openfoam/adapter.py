@@ -283,3 +283,89 @@ class OpenFoamAdapter:
         """Make ``src/name`` the case's latest time directory (later ones removed)."""
         self.prune(keep=())
         shutil.copytree(os.path.join(src, name), os.path.join(self.case_dir, name))
+
+
+# -- OpenFOAM's own rigid-body solver (the cross-code verification, docs/openfoam.md) --------
+def _vec(v):
+    return "(" + " ".join(repr(float(c)) for c in np.ravel(v)) + ")"
+
+
+def write_sixdof_dict(case_dir, *, patch, mass, inertia, centre_of_mass, orientation, g,
+                      initial_centre_of_mass, solver="Newmark"):
+    """``constant/dynamicMeshDict`` for ``sixDoFRigidBodyMotion`` moving the whole grid with
+    the body (``innerDistance`` beyond the domain), in the plane y = const, turning about y
+    (the 2-D case's constraints), starting at rest relative to O from the pose
+    (``centre_of_mass``, ``orientation`` = R_OF) whose undisplaced grid is constant/polyMesh
+    (``initialOrientation`` I, ``initialCentreOfMass`` the CG in the grid)."""
+    text = f"""FoamFile
+{{
+    version     2.0;
+    format      ascii;
+    class       dictionary;
+    location    "constant";
+    object      dynamicMeshDict;
+}}
+// written by oracles/openfoam/adapter.py: OpenFOAM's own 6-DoF solver on the body
+dynamicFvMesh       dynamicMotionSolverFvMesh;
+motionSolverLibs    (sixDoFRigidBodyMotion);
+motionSolver        sixDoFRigidBodyMotion;
+patches             ({patch});
+innerDistance       1e3;
+outerDistance       2e3;
+mass                {float(mass)!r};
+centreOfMass        {_vec(centre_of_mass)};
+initialCentreOfMass {_vec(initial_centre_of_mass)};
+momentOfInertia     {_vec(inertia)};
+orientation         {_vec(orientation)};
+initialOrientation  (1 0 0 0 1 0 0 0 1);
+velocity            (0 0 0);
+angularMomentum     (0 0 0);
+g                   {_vec(g)};
+rho                 rho;
+report              on;
+accelerationRelaxation 1;
+solver
+{{
+    type {solver};
+}}
+constraints
+{{
+    inPlane {{ sixDoFRigidBodyMotionConstraint plane; normal (0 1 0); }}
+    aboutY  {{ sixDoFRigidBodyMotionConstraint axis; axis (0 1 0); }}
+}}
+"""
+    path = os.path.join(case_dir, "constant", "dynamicMeshDict")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    # the motion solver's point field, in the start time: every boundary 'calculated', so the
+    # whole grid (far field included) takes the body's displacement
+    start = time_dirs(case_dir)[-1][1]
+    with open(os.path.join(case_dir, start, "pointDisplacement"), "w", encoding="utf-8") as fh:
+        fh.write(f"""FoamFile
+{{
+    version     2.0;
+    format      ascii;
+    class       pointVectorField;
+    location    "{start}";
+    object      pointDisplacement;
+}}
+dimensions      [0 1 0 0 0 0 0];
+internalField   uniform (0 0 0);
+boundaryField
+{{
+    frontAndBack {{ type empty; }}
+    ".*"         {{ type calculated; value uniform (0 0 0); }}
+}}
+""")
+
+
+def read_sixdof_state(path) -> dict:
+    """``uniform/sixDoFRigidBodyMotionState`` of a time directory: its vectors and tensors as
+    arrays (``centreOfRotation``, ``orientation`` (3, 3), ``velocity``, ``piv``...)."""
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
+    out = {}
+    for key, body in re.findall(r"^\s*(\w+)\s+\(([^()]*)\)\s*;", text, flags=re.M):
+        v = np.array(body.split(), dtype=float)
+        out[key] = v.reshape(3, 3) if v.size == 9 else v
+    return out
