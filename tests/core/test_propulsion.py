@@ -281,3 +281,40 @@ def test_derivative_through_the_run_with_respect_to_the_thrust_curve(tmp_path):
     v, dv = jax.jvp(v_end, (jnp.asarray(0.0),), (jnp.asarray(1.0),))
     assert float(dv) == pytest.approx(float(v), rel=1e-12)
     assert float(v) > 400.0
+
+
+def test_mach_table_motor_in_flight_against_scipy(tmp_path):
+    """A thrust table in Mach (a ramjet-like motor) with a constant mass flow, in still
+    constant air without gravity or drag: v' = (F(v/a) + A_e (p_e - p))/(m0 - mdot t) until
+    the dry mass (here at t = 2 kg / 0.5 kg/s = 4 s, a step boundary), then coasting."""
+    (tmp_path / "ram.csv").write_text("mach,thrust_N\n0.0,800\n1.0,1200\n2.0,1500\n3.0,1000\n")
+    data = _vacuum_case(tmp_path, "t_s,thrust_N\n0,1\n1,1\n")
+    data["thrust"] = {"file": str(tmp_path / "ram.csv"), "mdot_kg_s": 0.5, "A_e_m2": 1e-3,
+                      "p_e_Pa": 50000.0}
+    data["vehicle"]["m_dry_kg"] = 8.0
+    data["atmosphere"] = {"model": "constant", "p_Pa": 30000.0, "T_K": 250.0}
+    data["initial"]["v_NED_m_s"] = [100.0, 0.0, 0.0]
+    case = sj.parse_case(data)
+    model = case.model.replace("planet.g0_m_s2", 0.0)
+    a = math.sqrt(1.4 * 287.05287 * 250.0)
+    mach, F = [0.0, 1.0, 2.0, 3.0], [800.0, 1200.0, 1500.0, 1000.0]
+
+    def rhs(t, s):
+        T = np.interp(s[0] / a, mach, F) + 1e-3 * (50000.0 - 30000.0)
+        return [T / (10.0 - 0.5 * t)]
+
+    ref = solve_ivp(rhs, (0.0, 4.0), [100.0], method="DOP853", rtol=1e-12, atol=1e-10)
+    v4 = ref.y[0, -1]
+    assert v4 / a > 2.0  # through the table's kinks at Mach 1 and 2
+    tr = sj.propagate(model, case.x0, dt=0.01, n_steps=500, save_every=50, stop_alt_m=None,
+                      scheme="standard")
+    t = np.asarray(tr.t)
+    i4 = int(np.argmin(np.abs(t - 4.0)))
+    assert t[i4] == pytest.approx(4.0)
+    V = np.asarray(tr.x.v_B[:, 0])
+    # the kinks in Mach fall inside steps (first order there); the cut at 4 s errs at most a
+    # third of one step's impulse (test_burnout_by_dry_mass_before_the_curve_ends)
+    assert V[i4] == pytest.approx(v4, abs=1e-4)
+    assert abs(V[-1] - v4) <= 1000.0 * 0.01 / (3 * 8.0) + 1e-4
+    assert V[-1] == pytest.approx(V[-2], abs=1e-12)  # 4.5 -> 5 s: no thrust after burnout
+    assert float(model.vehicle.mass(4.5)) == 8.0
