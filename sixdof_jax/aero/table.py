@@ -35,9 +35,11 @@ rate: ``C_M*q_hat`` is C_mq.
 
 Zero yaw: an aeroballistic table in α_t gives its crossflow-plane coefficients ``f(α_t)``
 (``C_Y C_N C_M C_LN``) as ``f(α_t)/sin α_t`` times ``v/V``, ``w/V`` (the same numbers), and
-below sin α_t = 1e-9 as the table's slope ``df/dα_t`` at 0 times them: smooth through zero
-yaw, with the derivative C_Nα there (α_t itself has none at zero). Such coefficients must
-vanish at α_t = 0 (a crossflow force has no direction without crossflow).
+below α_t = δ = 1e-7 rad with the ratio held at ``f(δ)/sin δ`` (the table's slope at zero,
+to O(δ)): smooth through zero yaw, with the derivative C_Nα there (α_t itself has none at
+zero), at the cost of one table evaluation. Such coefficients must vanish at α_t = 0 (a
+crossflow force has no direction without crossflow); the table's other outputs are read at
+α_t = δ there too (a change of O(δ²) for the even ones).
 
 Outside a table's grid the query is clamped to it, axis by axis; ``extrapolate = "clamp"``
 reports the step as out of range (``STATUS_OUT_OF_RANGE``: counted in the trajectory's
@@ -155,8 +157,9 @@ def _safe_unit2(a, b):
 
 #: the aeroballistic slots that point in the crossflow plane
 _CROSS = ("C_Y", "C_N", "C_M", "C_LN")
-#: below this sin α_t the crossflow ratio is the table's slope at α_t = 0
-_SMALL_SIN = 1e-9
+#: below this total angle of attack [rad] an aeroballistic table in α_t is read here, so that
+#: its crossflow ratio f(α_t)/sin α_t is f(δ)/sin δ: the slope at zero yaw to O(δ)
+_ALPHA_T_MIN = 1e-7
 
 
 def _cross_outputs(tab) -> tuple:
@@ -166,15 +169,6 @@ def _cross_outputs(tab) -> tuple:
         return ()
     return tuple(i for i, name in enumerate(tab.outputs)
                  if split_output(name)[1] is None and name in _CROSS)
-
-
-def _slope_at_zero_yaw(tab, query):
-    """d(outputs)/dα_t at α_t = 0, the other coordinates as queried (the limit of
-    ``f(α_t)/sin α_t``)."""
-    a0 = jnp.zeros_like(jnp.asarray(query["alpha_t"], dtype=float))
-    _, d0 = jax.jvp(lambda a: tab.evaluate(dict(query, alpha_t=a))[0], (a0,),
-                    (jnp.ones_like(a0),))
-    return d0
 
 
 def _to_body(axes: str, c: list, fc, s_phi, c_phi):
@@ -227,21 +221,21 @@ class TableAero(Aero):
         # aeroballistic crossflow-plane coefficients of tables in α_t, divided by sin α_t
         # (then multiplied by v/V, w/V: smooth, with the right derivative at zero yaw)
         ratios = {k: jnp.zeros(()) for k in _CROSS}
+        near = fc.alpha_t < _ALPHA_T_MIN  # below it, the ratio at _ALPHA_T_MIN
         s2 = vV * vV + wV * wV
-        small = s2 < _SMALL_SIN**2
-        sin_t = jnp.sqrt(jnp.where(small, 1.0, s2))  # sin α_t (1 where not used: no NaN)
+        sin_t = jnp.where(near, jnp.sin(_ALPHA_T_MIN),
+                          jnp.sqrt(jnp.where(s2 > 0.0, s2, 1.0)))  # no NaN in either branch
+        query_ab = dict(query, alpha_t=jnp.where(near, _ALPHA_T_MIN, fc.alpha_t))
         for tab in self.tables:
-            vals, out = tab.evaluate(query)
+            cross = _cross_outputs(tab)
+            vals, out = tab.evaluate(query_ab if cross else query)
             outside = outside | out
             acc = slots.setdefault(tab.axes, [jnp.zeros(()) for _ in range(6)])
             factors = ab_rates if tab.axes == "aeroballistic" else body_rates
-            cross = _cross_outputs(tab)
-            if cross:
-                d0 = _slope_at_zero_yaw(tab, query)
             for i, name in enumerate(tab.outputs):
                 slot, factor = split_output(name)
                 if i in cross:
-                    ratios[slot] = ratios[slot] + jnp.where(small, d0[i], vals[i] / sin_t)
+                    ratios[slot] = ratios[slot] + vals[i] / sin_t
                     continue
                 term = vals[i] if factor is None else vals[i] * factors[factor]
                 k = SLOTS[tab.axes].index(slot)

@@ -116,7 +116,7 @@ def test_aeroballistic_deck_is_smooth_through_zero_yaw():
         np.testing.assert_allclose(np.asarray(jac(deck(tab), vB)), np.asarray(jac(ref, vB)),
                                    rtol=1e-6, atol=1e-12)
     f = jax.jit(lambda w: C(deck(tab), jnp.array([600.0, 0.0, w]))[2])
-    for w in (6e-7, 5.9e-7, 1e-5):  # sin α_t = w/V about the switch at 1e-9, and above
+    for w in (6.1e-5, 5.9e-5, 1e-3):  # α_t = w/V about the switch at 1e-7 rad, and above
         np.testing.assert_allclose(float(f(w)), k * w / 600.0, rtol=1e-8)
 
 
