@@ -233,6 +233,9 @@ def test_offset_tilted_thrust_gives_r_cross_F_and_its_accelerations():
     I_t = I + (I_dry - I) * burnt / 1.0
     assert float(veh.mass(t)) == pytest.approx(m, rel=1e-14)
     np.testing.assert_allclose(np.asarray(veh.inertia(t)), I_t, rtol=1e-13)
+    mdot = 0.45 + 0.05 * t  # the tabulated flow at t; d I/dt = (I_dry - I)/(m - m_dry) mdot
+    np.testing.assert_allclose(np.asarray(veh.inertia_rate(t)), (I_dry - I) * mdot, rtol=1e-13)
+    assert float(veh.mass_rate(t)) == pytest.approx(-mdot, rel=1e-14)
     xd, _ = state_derivative(model, x, t, jnp.zeros(6))
     np.testing.assert_allclose(np.asarray(xd.v_B), F_mag * e / m, rtol=1e-12)  # no -mdot v
     np.testing.assert_allclose(np.asarray(xd.omega_B), np.linalg.solve(I_t, np.cross(r, F)),
