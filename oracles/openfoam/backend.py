@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import time
 
 import numpy as np
 
@@ -139,6 +140,7 @@ class OpenFoamBackend:
                 f"OpenFOAM backend: asked for step {n}, but the flow is at step "
                 f"{self.last_step}: it answers step {self.last_step} again (cached) or step "
                 f"{self.last_step + 1} next; any other step needs a restore")
+        w0 = time.perf_counter()
         sub = substeps(request)
         self._check_time_step(sub)
         try:
@@ -149,8 +151,13 @@ class OpenFoamBackend:
             self.broken = f"OpenFOAM failed at step {n}: {type(e).__name__}: {e}"
             raise OpenFoamSolverError(self.broken) from e
         C = self.coefficients(rows["F_O"][-1], rows["M_O"][-1], sub.T_nd[-1], request.fc.Q)
+        # wall times: the solver program, and the rest of this call (motion table, control
+        # file, reading the function object's files, pruning: the coupling's file I/O)
+        total = time.perf_counter() - w0
         reply = OracleReply(C=C, status=STATUS_OK,
-                            diagnostics={"substeps": sub.k, "t_openfoam": rows["t"][-1]})
+                            diagnostics={"substeps": sub.k, "t_openfoam": rows["t"][-1],
+                                         "wall_solver_s": rows["wall"],
+                                         "wall_backend_s": total})
         self.last_step, self.last_reply, self.last_rows = n, reply, rows
         self.last_t_nd = None if sub.t_nd is None else float(sub.t_nd[-1])
         return reply
@@ -163,14 +170,16 @@ class OpenFoamBackend:
             [self.time_of(self.n_sub + k + 1)]
         a.write_motion(times, [self.last_T, self.last_T, *T_nd, T_nd[-1]])
         a.set_control(end_time=t_end, delta_t=self.dt, write_steps=k)
+        w = time.perf_counter()
         t, F, M = a.advance()
+        wall = time.perf_counter() - w
         if t.size != k or abs(t[-1] - t_end) > 1e-6 * self.dt:
             raise OpenFoamSolverError(f"the solver ran to t = {t[-1]!r} in {t.size} steps; "
                                       f"asked for {k} steps to {t_end!r}")
         a.prune(keep=(a.latest_time()[1],))
         self.n_sub += k
         self.last_T = np.asarray(T_nd[-1], float)
-        return {"t": t, "F_O": F, "M_O": M}
+        return {"t": t, "F_O": F, "M_O": M, "wall": wall}
 
     def _check_time_step(self, sub):
         """The substeps must be deltaT apart (nondimensional: deltaT a_ref, grid units = m)."""
