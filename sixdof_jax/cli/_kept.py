@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax.aero.base import stateful_oracles
 from sixdof_jax.aero.callback import clear_oracle_errors
 from sixdof_jax.cli import _exported
 from sixdof_jax.core import integrate
@@ -72,10 +73,13 @@ def propagate_case(case, *, progress: bool = False, meanwhile=None):
     programs (:func:`_programs` where one cannot be kept), the crossing refined only after a
     run that hit the ground. ``meanwhile()`` is called once, before the run: where the run is
     compiled, after its lowering (:func:`sixdof_jax.cli._exported.call`)."""
+    # prepare()'s own default for final_aero, as a numpy array: a Python bool would be converted
+    # by a small program of its own (the first lowering of a process costs tens of ms)
     args, settings = integrate.prepare(
         case.model, case.x0, dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
         t0=case.t0, scheme=case.scheme, t_final=case.t_final, stop_alt_m=case.stop_alt_m,
-        freeze=case.freeze, progress=progress)
+        freeze=case.freeze, progress=progress,
+        final_aero=np.asarray(not stateful_oracles(case.model.aero)))
     model, x0, bar = case.model, case.x0, settings.progress
     settings = settings._replace(refine=False)
     like = _trajectory_like(x0)
