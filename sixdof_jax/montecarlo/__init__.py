@@ -10,16 +10,21 @@ dispersions, :mod:`sixdof_jax.batch.dispersions`), which knows nothing of it. Th
 :mod:`~sixdof_jax.montecarlo.runner` (the run: chunks to disk, resume, the files),
 :mod:`~sixdof_jax.montecarlo.manifest` (the manifest, its fingerprint, the chunk files),
 :mod:`~sixdof_jax.montecarlo.chunks` (one chunk), :mod:`~sixdof_jax.montecarlo.outcomes`
-(per-sample outcomes and statistics), :mod:`~sixdof_jax.montecarlo.plots` and
-:mod:`~sixdof_jax.montecarlo.dask_runner` (chunks on a Dask cluster). ``docs/montecarlo.md``
+(per-sample outcomes, the peaks carried in the step loop, statistics),
+:mod:`~sixdof_jax.montecarlo.cache` (the persistent compilation cache),
+:mod:`~sixdof_jax.montecarlo.plots` and :mod:`~sixdof_jax.montecarlo.dask_runner` (chunks on
+a Dask cluster). ``docs/montecarlo.md``
 describes the whole.
 """
 
-from sixdof_jax.montecarlo.chunks import (MAX_CHUNK, chunk_size, dispersions_from_json,
-                                          input_columns, run_chunk, spec_json)
+from sixdof_jax.montecarlo.cache import use_compilation_cache
+from sixdof_jax.montecarlo.chunks import (MAX_CHUNK, TRAJECTORY, balanced, chunk_size,
+                                          dispersions_from_json, input_columns, run_chunk,
+                                          spec_json)
 from sixdof_jax.montecarlo.outcomes import OUTCOMES, PERCENTILES, PROBABILITIES, statistics
 from sixdof_jax.montecarlo.runner import MANIFEST_VERSION, MCResult, load_chunk, run
 
-__all__ = ["run", "MCResult", "run_chunk", "chunk_size", "load_chunk", "input_columns",
+__all__ = ["run", "MCResult", "run_chunk", "chunk_size", "balanced", "TRAJECTORY",
+           "use_compilation_cache", "load_chunk", "input_columns",
            "spec_json", "dispersions_from_json", "statistics", "OUTCOMES", "PERCENTILES",
            "PROBABILITIES", "MANIFEST_VERSION", "MAX_CHUNK"]

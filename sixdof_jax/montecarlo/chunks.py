@@ -22,7 +22,6 @@ import numpy as np
 
 from sixdof_jax._pytree import replace
 from sixdof_jax.batch import dispersions as disp_mod
-from sixdof_jax.batch import sampling
 from sixdof_jax.batch.sharded import propagate_batch
 from sixdof_jax.montecarlo.outcomes import OUTCOMES, PEAKS, outcomes
 
@@ -123,36 +122,15 @@ def _uncommitted(tree):
     return jax.tree.map(free, tree)
 
 
-@functools.cache
-def _dispersed_program():
-    """The jitted program of the dispersed inputs from the draws' random bits
-    (:mod:`sixdof_jax.batch.sampling`), with XLA:CPU's older fusion emitters: on these
-    elementwise kernels they give the same numbers in less compile time (tested bit for bit
-    against the plain program, ``tests/batch/test_sampling.py``)."""
-    opts = dict(SAMPLING_OPTIONS) if jax.default_backend() == "cpu" else None
-
-    def dispersed(bits, model, x0, t0, *, disp, targets, n):
-        def one(b):
-            d = sampling.from_bits(disp, b)
-            m, x = disp_mod.apply(disp, model, x0, t0, d)
-            return d, {p: disp_mod.leaf(m, p) for p in targets}, x
-
-        return jax.vmap(one, axis_size=n)(bits)
-
-    return jax.jit(dispersed, static_argnames=("disp", "targets", "n"), compiler_options=opts)
-
-
-#: XLA:CPU options of the dispersed-inputs program
-SAMPLING_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
-
-
+@functools.partial(jax.jit, static_argnames=("disp", "targets"))
 def _prepare(idx, seed, model, x0, t0, *, disp, targets):
-    """Draws, dispersed model leaves and initial states of the samples ``idx``: the draws'
-    random bits (:func:`~sixdof_jax.batch.sampling.draw_bits`), then one program for the
-    rest. The same numbers as ``vmap`` of ``draw`` and ``apply``, bit for bit."""
-    bits = sampling.draw_bits(disp, seed, idx)
-    return _dispersed_program()(bits, model, x0, t0, disp=disp, targets=targets,
-                                n=int(np.shape(idx)[0]))
+    """Draws, dispersed model leaves and initial states of the samples ``idx``."""
+    def one(i):
+        d = disp_mod.draw(disp, seed, i)
+        m, x = disp_mod.apply(disp, model, x0, t0, d)
+        return d, {p: disp_mod.leaf(m, p) for p in targets}, x
+
+    return jax.vmap(one)(idx)
 
 
 def _axes(model, targets):
