@@ -250,8 +250,11 @@ def run(model, x0: State, dt, t0, t_final, stop_alt_m, final_aero=True, *,
         def part(ca):
             c, acc = ca
             acc = s.reduce.update(acc, model, unflat(c[0]), c[1], ~c[2].done)
-            c, res0 = _scan_keep_first(one_step, c, s.reduce_every,
-                                       batched_like(c[1], _no_aero()))
+            if s.reduce_every == 1:  # no loop of one step (a loop costs a carry copy)
+                c, res0 = one_step(c)
+            else:
+                c, res0 = _scan_keep_first(one_step, c, s.reduce_every,
+                                           batched_like(c[1], _no_aero()))
             return (c, acc), res0
 
         (c, acc), res0 = _scan_keep_first(part, (c, acc), s.save_every // s.reduce_every,

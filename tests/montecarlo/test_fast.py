@@ -27,13 +27,18 @@ from sixdof_jax.montecarlo.outcomes import OUTCOMES, outcomes
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _short(save_every):
+    """siad_2643_mc with 1,330 steps (19.9 ms) and peaks every ``save_every`` steps: the total
+    angle of attack oscillates at about 60 Hz, so its peak is inside the run, not at either
+    end."""
+    case = sj.load_case("siad_2643_mc")
+    case = case._replace(n_steps=1330, save_every=save_every)
+    return case, D.load_dispersions(case)
+
+
 @pytest.fixture(scope="module")
 def short_mc():
-    """siad_2643_mc with 1,330 steps (19.9 ms) and peaks every 7 steps: the total angle of
-    attack oscillates at about 60 Hz, so its peak is inside the run, not at either end."""
-    case = sj.load_case("siad_2643_mc")
-    case = case._replace(n_steps=1330, save_every=7)
-    return case, D.load_dispersions(case)
+    return _short(7)
 
 
 def _saved_reduction(case, disp, idx, seed):
@@ -54,8 +59,9 @@ def _saved_reduction(case, disp, idx, seed):
 
 
 @pytest.mark.slow
-def test_peaks_in_the_loop_equal_the_saved_samples_reduction(short_mc):
-    case, disp = short_mc
+@pytest.mark.parametrize("every", [1, 7])  # 1: the reduction inside the step's own loop
+def test_peaks_in_the_loop_equal_the_saved_samples_reduction(every):
+    case, disp = _short(every)
     n = 6
     row = mc.run_chunk(case, disp, 4, 0, n)
     traj, ref = _saved_reduction(case, disp, np.arange(n), 4)
