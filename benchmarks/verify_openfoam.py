@@ -218,7 +218,8 @@ def plot(results, folder: Path):
                         label=f"k = {r['k']} (Δt = {r['dt_s'] * 1e6:.0f} µs), {r['freeze']}")
         ax.set_xlabel("time of flight [ms]")
         ax.set_ylabel(label)
-        ax.set_title(f"propagator via socket (a) − OpenFOAM sixDoFRigidBodyMotion (b): {name}")
+        ax.set_title(f"{name}: our propagator via the socket (a) − OpenFOAM's own "
+                     "sixDoFRigidBodyMotion (b)", fontsize=9)
         ax.legend(fontsize=7)
         ax.grid(True, which="both", alpha=0.3)
         fig.tight_layout()
