@@ -75,13 +75,15 @@ def cli(args, cache: Path) -> tuple[float, float, str]:
     return wall, (rss[-1] / (1 << 20) if rss else float("nan")), out.stdout
 
 
-def timed(fn, repeats: int) -> float:
-    out = []
+def interleaved(fns, repeats: int) -> list[float]:
+    """Median wall time of each of ``fns``, timed in turn ``repeats`` times."""
+    out = [[] for _ in fns]
     for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        out.append(time.perf_counter() - t)
-    return statistics.median(out)
+        for f, o in zip(fns, out):
+            t = time.perf_counter()
+            jax.block_until_ready(f())
+            o.append(time.perf_counter() - t)
+    return [statistics.median(o) for o in out]
 
 
 def baseline(case, disp, n, seed, chunk):
@@ -107,7 +109,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--repeats", type=int, default=3, help="in-process timings (median)")
+    ap.add_argument("--repeats", type=int, default=5, help="in-process timings (median)")
     ap.add_argument("--host-devices", type=int, default=None)
     args = ap.parse_args(argv)
     N = args.samples
@@ -138,10 +140,10 @@ def main(argv=None) -> int:
     run_mc = lambda: mc.run(case, disp, n_samples=N, seed=args.seed,  # noqa: E731
                             progress=False).table["final_north_m"]
     run_mc()  # compile
-    t_mc = timed(run_mc, args.repeats)
     base = baseline(case, disp, N, args.seed, chunk)
     base()  # compile
-    t_base = timed(base, args.repeats)
+    # interleaved (runner, baseline, runner, ...): a shared machine's load drifts
+    t_mc, t_base = interleaved([run_mc, base], args.repeats)
     steps = N * case.n_steps
     print(f"# load after: {os.getloadavg()}; chunks of {chunk} ({-(-N // chunk)} chunks)")
     print(f"\n| {'what':<58} | wall s | traj-steps/s | vs baseline | peak RSS GiB |")
