@@ -435,6 +435,11 @@ def initial(t: Table, planet: Planet, integ: dict, make_state=None) -> State:
         key = vk or sk
         raise t.error(key, f"speed {v:.6g} m/s is more than {MAX_SPEED_M_S:g} m/s, the most "
                            f"a case accepts (above the fastest meteoroid entry, about 72 km/s)")
+    if stop is not None and alt == stop and float(v_NED[2]) > 0.0:  # sinking at the stop
+        raise t.error(ak, f"initial height {alt!r} m is [integration] stop_alt = {stop!r} m and "
+                          f"the start is sinking (v_D = {float(v_NED[2])!r} m/s): the run "
+                          f"would end as a ground impact at its first step; set [integration] "
+                          f"stop_alt_m = \"none\" (a range shot) or a lower stop height")
 
     single = [k for k in ("roll_deg", "pitch_deg", "yaw_deg") if t.has(k)]
     if t.has("euler_deg"):

@@ -175,3 +175,19 @@ def test_run_writes_the_impact_point_as_last_row_and_event_state(tmp_path):
     # the ranges of the event row are from the start: drag-free, along the throw
     assert ev["downrange_m"] == pytest.approx(math.hypot(50.0, 10.0) * t_hit, abs=1e-7)
     assert ev["crossrange_m"] == pytest.approx(0.0, abs=1e-7)
+
+
+def test_a_case_starting_at_its_stop_height_without_climbing_is_refused(tmp_path):
+    from sixdof_jax.io import CaseError, load_case
+
+    text = CASE.replace("alt_m = 100.0", "alt_m = 0.0").replace(
+        "v_NED_m_s = [50.0, 10.0, 0.0]", "v_NED_m_s = [300.0, 0.0, 0.5]")
+    p = tmp_path / "range.toml"
+    p.write_text(text)
+    with pytest.raises(CaseError, match=r"\[initial\] alt_m.*stop_alt_m = \"none\""):
+        load_case(p)
+    # a range shot says so, and flies; a launch that climbs from the stop height is fine
+    p.write_text(text.replace("stop_alt_m = 0.0", 'stop_alt_m = "none"'))
+    assert load_case(p).stop_alt_m is None
+    p.write_text(text.replace("[300.0, 0.0, 0.5]", "[300.0, 0.0, -5.0]"))
+    assert load_case(p).stop_alt_m == 0.0
