@@ -31,6 +31,7 @@ COMMANDS = {
     "cases": "sixdof_jax.cli.cases",
     "montecarlo": "sixdof_jax.cli.montecarlo",
     "reconstruct": "sixdof_jax.cli.reconstruct",
+    "target": "sixdof_jax.cli.target",
     "serve": "sixdof_jax.cli.serve",
 }
 

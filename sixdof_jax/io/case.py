@@ -38,6 +38,7 @@ __all__ = ["Case", "load_case", "parse_case", "run_case", "list_cases", "case_pa
 TABLES = ("vehicle", "planet", "atmosphere", "wind", "aero", "initial", "integration",
           "dispersions",  # [dispersions]: read by sixdof_jax.batch.dispersions (Monte Carlo)
           "fit",  # [fit]: sixdof_jax/estimate/config.py (ignored by runs)
+          "target",  # [target]: sixdof_jax/io/target.py, sixdof target (ignored by runs)
           "coupling", "startup",  # the coupled driver: sixdof_jax/io/coupling.py
           "thrust")  # a motor: sixdof_jax/io/thrust.py
 

@@ -46,6 +46,10 @@ def solve(problem: Problem, *, method: str = "lm", runner=None, **options) -> Re
         from sixdof_jax.optimize.lm import solve_lm
 
         return solve_lm(ev, **options)
+    if method == "auglag":
+        from sixdof_jax.optimize.auglag import solve_auglag
+
+        return solve_auglag(ev, **options)
     from sixdof_jax.optimize.nlp import solve_nlp
 
     return solve_nlp(ev, method=method, **options)

@@ -117,6 +117,16 @@ class Evaluator:
 
     def __init__(self, problem: Problem, *, method: str = "lm", runner=None):
         check(problem, method=method)
+        if runner is None and any(parse_name(v.name)[0] == "phase_time"
+                                  for v in problem.variables):
+            raise ProblemError("a phases.<k>.t_s variable needs a phase sequence: "
+                               "solve(problem, runner=Phases(case, [...]))")
+        for v in problem.variables:
+            kind, k, _ = parse_name(v.name)
+            if kind == "phase_time" and k not in getattr(runner, "times", {}):
+                raise ProblemError(f"variable {v.name!r}: phase {k} does not end at a time "
+                                   f"(phases ending at ('time', t_s): "
+                                   f"{sorted(getattr(runner, 'times', {}))})")
         self.problem = problem
         case = problem.case
         self.model = case.model
@@ -174,8 +184,9 @@ class Evaluator:
                      [(k, getattr(c, k)) for k in ("lo", "hi") if getattr(c, k) is not None])
             n = self.n_samples if (c.at == "path" and c.aggregate == "samples") else 1
             for k, b in items:
+                lab = c.label if len(items) == 1 else f"{c.label}.{k}"
                 for i in range(n):
-                    labels.append(c.label if n == 1 else f"{c.label}[{i}]")
+                    labels.append(lab if n == 1 else f"{lab}[{i}]")
                     kinds.append(k)
                     bound.append(b)
                     scale.append(s)
@@ -186,11 +197,11 @@ class Evaluator:
 
     # ---- the function
     def unpack(self, z, args):
-        """``(model, x0, t_final)`` at scaled variables ``z``."""
+        """``(model, x0, t_final, phase end times)`` at scaled variables ``z``."""
         L = self.layout
         model, x0, launch, dt, t0, t_final, stop, _ = args
         theta = jnp.asarray(z, float) * L.scale
-        changes, new_launch = {}, {}
+        changes, new_launch, times = {}, {}, {}
         for v, (a, b, shape) in zip(self.problem.variables, L.slices):
             kind, path, index = parse_name(v.name)
             val = theta[a:b].reshape(shape) if shape else theta[a]
@@ -198,6 +209,8 @@ class Evaluator:
                 new_launch[path] = val
             elif kind == "t_final":
                 t_final = val
+            elif kind == "phase_time":
+                times[path] = val
             elif index is None:
                 changes[path] = val
             else:
@@ -208,14 +221,15 @@ class Evaluator:
         if new_launch:
             x0 = launch_state(model.planet, launch._replace(**new_launch),
                               attitude=self.attitude, t0=t0)
-        return model, x0, t_final
+        return model, x0, t_final, times
 
     def _run(self, z, args):
         case = self.problem.case
-        model, x0, t_final = self.unpack(z, args)
+        model, x0, t_final, times = self.unpack(z, args)
         dt, t0, stop = args[3], args[4], args[6]
         if self.runner is not None:
-            tr = self.runner(model, x0, t_final)
+            tr = self.runner(model, x0, t_final, times) if times else self.runner(model, x0,
+                                                                                  t_final)
         else:
             tr = propagate(model, x0, dt=dt, n_steps=self.n_steps,
                            save_every=case.save_every, t0=t0, scheme=case.scheme,

@@ -5,7 +5,8 @@
   ``azimuth_deg``, ``speed_m_s``, ``lat_deg``, ...), ``model.<path>`` (any array leaf of the
   model by its :func:`sixdof_jax.replace` path, a whole array, or one element as
   ``model.aero.C_X0[3]``; a control schedule's knots are such leaves:
-  :mod:`sixdof_jax.aero.schedule`), or ``t_final_s`` (the final time).
+  :mod:`sixdof_jax.aero.schedule`), ``t_final_s`` (the final time) or ``phases.<k>.t_s``
+  (the end time of phase ``k`` of a :class:`~sixdof_jax.optimize.phases.Phases` runner).
 * :class:`Constraint`: an event quantity (:mod:`sixdof_jax.optimize.quantities`) at
   ``"impact"`` (the ground crossing) or ``"final"`` (how the run ended: impact or final
   time), or a path quantity over the saved samples (``at="path"``, aggregated by KS or kept
@@ -141,6 +142,9 @@ def parse_name(name: str):
                            f"got {name!r}")
     if name == "t_final_s":
         return "t_final", None, None
+    ph = name.split(".")
+    if len(ph) == 3 and ph[0] == "phases" and ph[2] == "t_s" and ph[1].isdigit():
+        return "phase_time", int(ph[1]), None
     head, _, rest = name.partition(".")
     if head == "initial":
         if rest not in LAUNCH_TERMS:
@@ -157,7 +161,8 @@ def parse_name(name: str):
         return "model", m.group("path"), index
     raise ProblemError(f"variable {name!r}: accepted are initial.<term> "
                        f"({', '.join(LAUNCH_TERMS)}), model.<path>[index] (a model leaf, "
-                       f"sixdof_jax.replace paths) and t_final_s")
+                       f"sixdof_jax.replace paths), t_final_s and phases.<k>.t_s (a phase's "
+                       f"end time)")
 
 
 def _finite(x) -> bool:
