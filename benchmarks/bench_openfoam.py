@@ -99,6 +99,8 @@ def main(argv=None) -> int:
     t_end, _ = a.latest_time()
     dt_fs = case.dt / cp.k
     n = cp.k * len(rows)
+    T_last = np.asarray(tr.T_nd)[-1, -1]  # the grid held at the last pose sent
+    a.write_motion([t_end - 1.0, t_end + n * dt_fs + 1.0], [T_last, T_last])
     a.set_control(end_time=t_end + n * dt_fs, delta_t=dt_fs, write_steps=n)
     w = time.perf_counter()
     a.advance()
