@@ -1,6 +1,7 @@
 """``sixdof run CASE`` as a whole process against the ``import jax`` floor, in one run.
 
-Times, taking turns round by round (so that the load of a shared machine falls on each alike):
+Times, taking turns round by round (so that the load of a shared machine falls on each alike;
+the warm rounds first, then the cold ones, each with its floor):
 
 * the floor: ``python -c "import jax, jax.numpy as jnp; jnp.zeros(3)"`` (importing JAX and
   starting its CPU backend, which any run pays);
@@ -46,11 +47,12 @@ def commit(root: Path) -> str:
     return head + ("+dirty" if dirty else "")
 
 
-def timed(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
-    """(wall s, CPU s of the child) of one process, which must succeed."""
+def timed(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float]:
+    """(wall s, CPU s of the child) of one process, which must succeed. ``cwd`` is outside
+    every checkout: ``python -m`` puts the working directory before ``PYTHONPATH``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    r = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, timeout=900)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
@@ -74,7 +76,7 @@ class Version:
     def _run(self, cache: Path) -> tuple[float, float]:
         env = {**self.env, "SIXDOF_JAX_CACHE": str(cache)}
         return timed([sys.executable, "-m", "sixdof_jax.cli", "run", self.case, "--out",
-                      str(self.tmp / "out")], env)
+                      str(self.tmp / "out")], env, self.tmp.parent)
 
     def _kept(self) -> dict[str, int]:
         return {p.name: p.stat().st_mtime_ns for p in self.warm_cache.rglob("*")
@@ -108,7 +110,8 @@ def main(argv=None):
     load0 = os.getloadavg()
     times: dict[str, list[tuple[float, float]]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
-        versions = [Version(label, root, args.case, Path(tmp)) for label, root in roots]
+        case = str(Path(args.case).resolve()) if Path(args.case).is_file() else args.case
+        versions = [Version(label, root, case, Path(tmp)) for label, root in roots]
         floor_env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
         for v in versions:
             # byte code, as an installed package has it (JAX's is in site-packages; with
@@ -116,12 +119,12 @@ def main(argv=None):
             subprocess.run([sys.executable, "-m", "compileall", "-q", str(v.root / "sixdof_jax"),
                             str(v.root / "oracles")], check=True, capture_output=True)
             v.fill()
-        for _ in range(max(1, args.repeats)):
-            times.setdefault("floor", []).append(
-                timed([sys.executable, "-c", FLOOR], floor_env))
-            for v in versions:
-                times.setdefault(f"{v.label} warm", []).append(v.warm())
-                times.setdefault(f"{v.label} cold", []).append(v.cold())
+        for kind in ("warm", "cold"):  # warm rounds first: a cold run loads the machine
+            for i in range(max(1, args.repeats)):
+                times.setdefault("floor", []).append(
+                    timed([sys.executable, "-c", FLOOR], floor_env, Path(tmp)))
+                for v in versions[::1 if i % 2 == 0 else -1]:  # each goes first in turn
+                    times.setdefault(f"{v.label} {kind}", []).append(getattr(v, kind)())
     load1 = os.getloadavg()
 
     def med(row, i):
@@ -129,7 +132,7 @@ def main(argv=None):
 
     floor, floor_cpu = med("floor", 0), med("floor", 1)
     print(f"# sixdof run {args.case}: whole processes, medians of {args.repeats} rounds taking "
-          f"turns; python {sys.version.split()[0]}")
+          f"turns (floor: {2 * args.repeats}); python {sys.version.split()[0]}")
     for label, root in roots:
         print(f"# {label}: {root} at {commit(root)}")
     print(f"# load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} at the start, "
