@@ -248,6 +248,9 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
             return _failed()
 
     def host_evaluate(packed):
+        # JAX hands the callback a jax.Array: one conversion to numpy, then numpy and floats
+        # only (a jax.Array's tolist, slicing or reshape would be JAX operations)
+        packed = np.asarray(packed)
         if packed.ndim == 1:  # one call, one row: the per-step path
             return evaluate_one(packed)
         bshape = packed.shape[:-1]
@@ -379,6 +382,7 @@ def _build_call(oracle, log: OracleErrorLog, jacobian: str, fd_rel_step: float,
         size = ends[-1] + 1
 
         def host(packed):
+            packed = np.asarray(packed)  # one conversion, as in host_evaluate
             if packed.ndim == 1:
                 return jac_one(packed, groups, sources)
             rows = packed.reshape(-1, lay.size)
