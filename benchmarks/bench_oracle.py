@@ -3,10 +3,14 @@
 ``--mode`` (comma-separated; default: every mode that can run here):
 
 * ``callback``: the ANF drop (``sixdof_jax/data/cases/anf_drop.toml``, frozen-aero RK4, ANF
-  surrogate) with the surrogate traced into the jitted step (the baseline) and through
-  ``Callback`` around the numpy ``SurrogateOracle``: one ``jax.pure_callback`` per step, a host
-  round trip. One trajectory and a ``vmap``-ed batch (initial pitch rate dispersed; one oracle
-  call per member and step). Also the oracle's own numpy cost per call.
+  surrogate) through ``Callback`` around the numpy ``SurrogateOracle`` (one ``jax.pure_callback``
+  per step, a host round trip), against the floor measured in the same run: a bare
+  ``pure_callback`` with one argument (and with eight) in a ``lax.scan`` of as many steps,
+  whose host function returns a fixed array. Beside them, taking turns: the surrogate traced
+  into the step, the bridge with a fixed-reply oracle (its own cost), and the same drop through
+  a ``RemoteOracle`` to an ``anf`` server on 127.0.0.1. Then a ``vmap``-ed batch (initial pitch
+  rate dispersed; one oracle call per member and step; ``--batch 0`` skips it) and the
+  oracle's own numpy cost per call.
 * ``socket``: the same drop with the oracle behind ``python -m oracles.wire.server --oracle
   anf`` on 127.0.0.1 (another process), against the traced surrogate. A proxy records each
   call and the client's counters, so a step splits into encoding (client JSON), socket (send
@@ -104,34 +108,176 @@ def _timed_run(fn, repeats):
     return first, median_time(fn, repeats), out
 
 
+class _Bare:
+    """The callback floor: ``jax.pure_callback`` with a host function that returns a fixed
+    array, in a ``lax.scan`` of the drop's steps, with ``nargs`` arguments (the bridge's
+    packed row of 15 doubles as one vector, or split into ``nargs`` pieces)."""
+
+    def __init__(self, n, nargs):
+        import jax
+        import jax.numpy as jnp
+
+        reply = np.zeros(7)
+
+        def host(*args):
+            return reply
+
+        def body(c, _):
+            parts = [c] if nargs == 1 else jnp.split(c, [2 * k for k in range(1, nargs)])
+            y = jax.pure_callback(host, jax.ShapeDtypeStruct((7,), jnp.float64), *parts)
+            return c + 1e-300 * y.sum(), None  # the reply is used: the call is not removed
+
+        self.f = jax.jit(lambda c: jax.lax.scan(body, c, None, length=n)[0])
+        self.x = jnp.ones(15)
+
+    def __call__(self):
+        return self.f(self.x)
+
+
+def _bare_aero():
+    """An aero model that is a bare ``pure_callback`` with one argument (the flight condition,
+    t, step and dt as one vector) whose host function returns a fixed reply: the floor of a
+    callback *inside the drop's step* (the step's own kernels run as separate kernels once a
+    loop calls back into Python; docs/speed.md)."""
+    import jax
+    import jax.numpy as jnp
+    from sixdof_jax.aero.base import Aero, AeroResult
+
+    reply = np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    def host(row):
+        return reply
+
+    @dataclasses.dataclass(frozen=True)
+    class BareAero(Aero):
+        def __call__(self, fc, ctx):
+            row = jnp.stack([jnp.asarray(v, float) for v in fc]
+                            + [jnp.asarray(ctx.t, float), jnp.asarray(ctx.step, float),
+                               jnp.asarray(ctx.dt, float)])
+            out = jax.pure_callback(host, jax.ShapeDtypeStruct((7,), jnp.float64), row)
+            return AeroResult(C=out[:6], status=out[6].astype(jnp.int32))
+
+    jax.tree_util.register_pytree_node(BareAero, lambda a: ((), None), lambda a, c: BareAero())
+    return BareAero()
+
+
+def _remote(address, binary):
+    """A RemoteOracle with binary step frames on or off (a checkout before them: JSON)."""
+    import sixdof_jax as sj
+
+    try:
+        return sj.RemoteOracle(address, binary=binary)
+    except TypeError:
+        return None if binary else sj.RemoteOracle(address)
+
+
+class _Fixed:
+    """An oracle that answers a fixed reply: the bridge's own cost, without an oracle's."""
+
+    stateless = True
+
+    def __init__(self):
+        from oracles.interface import OracleReply
+
+        self.reply = OracleReply(C=np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]))
+
+    def evaluate(self, request):
+        return self.reply
+
+
+def _proc_cpu(pid) -> float:
+    """CPU seconds (user + system) of process ``pid`` so far, from /proc (0 where there is
+    none: then only this process's CPU is counted)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def _interleaved(fns: dict, repeats: int, server_pid=None) -> dict:
+    """{name: (first call s, median wall s, mean CPU s)} of each run, the runs taking turns so
+    that load hits all alike. CPU: this process's threads, plus the server process's for the
+    paths named "socket..." (what a run costs whatever else runs on the machine)."""
+    import jax
+
+    first, times, cpu = {}, {k: [] for k in fns}, {k: 0.0 for k in fns}
+    for k, fn in fns.items():
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        first[k] = time.perf_counter() - t
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            pid = server_pid if k.startswith("socket") else None
+            c0, s0, t = time.process_time(), _proc_cpu(pid), time.perf_counter()
+            jax.block_until_ready(fn())
+            times[k].append(time.perf_counter() - t)
+            cpu[k] += time.process_time() - c0 + (_proc_cpu(pid) - s0 if pid else 0.0)
+    return {k: (first[k], float(np.median(times[k])), cpu[k] / repeats) for k in fns}
+
+
 def mode_callback(args):
     import sixdof_jax as sj
+    from oracles.coordinator import ServerProcess
     from oracles.interface import OracleRequest
     from oracles.surrogate_oracle import SurrogateOracle
 
     drop = _Drop(args.steps)
     oracle = SurrogateOracle("anf")
-    models = {"native (baseline)": drop.case.model,
-              "callback": dataclasses.replace(drop.case.model, aero=sj.Callback(oracle))}
-    rows, base, finals = [], {}, {}
-    for size in (1, args.batch):
-        for name, model in models.items():
-            fn = drop.single(model) if size == 1 else drop.batch(model, size)
-            first, run, tr = _timed_run(fn, args.repeats)
-            base.setdefault(size, run)
-            finals[name, size] = np.asarray(tr.x_end.omega_B)
-            per_step = run / drop.n * 1e6
-            rows.append((name, size, first, run * 1e3, per_step, per_step / size,
-                         run / base[size]))
+    model = drop.case.model
+
+    def on(aero):
+        return dataclasses.replace(model, aero=aero)
+
+    with ServerProcess(oracle="anf", log=lambda line: None) as srv:
+        remotes = {b: _remote(srv.address, b) for b in (True, False)}
+        paths = {
+            "bare pure_callback, 1 argument (floor)": _Bare(drop.n, 1),
+            "bare pure_callback, 8 arguments": _Bare(drop.n, 8),
+            "native JAX surrogate": drop.single(model),
+            "bare pure_callback as the drop's aero": drop.single(on(_bare_aero())),
+            "bridge, fixed-reply oracle": drop.single(on(sj.Callback(_Fixed()))),
+            "bridge, numpy ANF SurrogateOracle": drop.single(on(sj.Callback(oracle))),
+            "socket, loopback ANF server, binary frames": remotes[True],
+            "socket, loopback ANF server, JSON frames": remotes[False],
+        }
+        for k, r in list(paths.items()):
+            if k.startswith("socket"):
+                if r is None:
+                    del paths[k]
+                else:
+                    paths[k] = drop.single(on(sj.Callback(r)))
+        res = _interleaved(paths, args.repeats, server_pid=srv.proc.pid)
+        finals = {k: np.asarray(paths[k]().x_end.omega_B) for k in paths
+                  if not k.startswith("bare")}
+        for r in remotes.values():
+            if r is not None:
+                r.close()
+    floor, bridge = (res[k] for k in ("bare pure_callback, 1 argument (floor)",
+                                      "bridge, numpy ANF SurrogateOracle"))
+    rows = [(k, first, run / drop.n * 1e6, run / floor[1], run / bridge[1], cpu / drop.n * 1e6,
+             cpu / floor[2], cpu / bridge[2]) for k, (first, run, cpu) in res.items()]
+    table(f"callback: ANF drop, {drop.n} steps, {args.repeats} interleaved runs (wall: median; "
+          f"CPU: mean, the server's included for the socket); {machine()}",
+          ("path", "first call s", "wall µs/step", "× floor", "× bridge", "CPU µs/step",
+           "CPU × floor", "CPU × bridge"), rows)
+    ref = finals.pop("native JAX surrogate")
+    finals.pop("bridge, fixed-reply oracle")
+    same = {k: bool(np.allclose(ref, v, rtol=1e-12, atol=1e-15)) for k, v in finals.items()}
     req = OracleRequest(t=0.0, step=0, dt=drop.case.dt, fc=_flight_condition())
     t_eval = _per_call(lambda: oracle.evaluate(req))
-    table(f"callback: ANF drop, {drop.n} steps; {machine()}",
-          ("path", "batch", "first call s", "run ms", "µs/step", "µs/member-step",
-           "× baseline"), rows)
-    same = all(np.allclose(finals["native (baseline)", s], finals["callback", s], rtol=1e-12,
-                           atol=1e-15) for s in (1, args.batch))
-    print(f"\nnumpy SurrogateOracle.evaluate alone: {t_eval * 1e6:.1f} µs per call (the rest of "
-          f"a callback step is the host round trip); final rates agree to 1e-12: {same}")
+    print(f"\nnumpy SurrogateOracle.evaluate alone: {t_eval * 1e6:.1f} µs per call. Final "
+          f"rates equal the native ones to 1e-12: {all(same.values())} ({same})")
+    if args.batch > 1:
+        rows, base = [], None
+        for name, m in (("native (baseline)", model), ("bridge", on(sj.Callback(oracle)))):
+            first, run, _ = _timed_run(drop.batch(m, args.batch), args.repeats)
+            base = base or run
+            rows.append((name, args.batch, first, run * 1e3, run / drop.n / args.batch * 1e6,
+                         run / base))
+        table(f"callback under vmap (sequential: one oracle call per member and step); "
+              f"{machine()}", ("path", "batch", "first call s", "run ms", "µs/member-step",
+                               "× baseline"), rows)
 
 
 class _Recorded:
