@@ -13,8 +13,9 @@
   oracle's own numpy cost per call.
 * ``socket``: the same drop with the oracle behind ``python -m oracles.wire.server --oracle
   anf`` on 127.0.0.1 (another process), against the traced surrogate. A proxy records each
-  call and the client's counters, so a step splits into encoding (client JSON), socket (send
-  to reply, the server's work included) and the bridge's round trip.
+  call and the client's counters, so a step splits into encoding (the client's binary frame,
+  or JSON for a server without them), socket (send to reply, the server's work included) and
+  the bridge's round trip.
 * ``fun3d-pose``: one wire round trip carrying the coupled driver's substep pose (k = 1, 4,
   16, 64 substeps, two jets; what a FUN3D server reads) against the same step without a pose,
   served by ``oracles.wire.server.OracleServer`` in a thread (numpy only).
@@ -325,7 +326,7 @@ def mode_socket(args):
     rows = [("native surrogate (baseline)", t_native * us, "", 1.0),
             ("socket, whole run / steps", t_sock / drop.n * us, "", t_sock / drop.n / t_native)]
     for name, xs in (("socket, per step: total", total), ("  bridge round trip", bridge),
-                     ("  encoding (client JSON)", enc), ("  socket (server work included)", wire),
+                     ("  encoding (client)", enc), ("  socket (server work included)", wire),
                      ("  coupling overhead (total - native)", [t - t_native for t in total])):
         med, p99 = median_p(xs)
         rows.append((name, med * us, p99 * us, med / t_native if name[0] != " " else ""))
