@@ -1,8 +1,8 @@
 """OpenFOAM in the loop for real: ``sixdof run CASE --oracle tcp://...`` against a
 ``python -m oracles.wire.server --oracle openfoam --project DIR`` child process on 127.0.0.1.
 
-The shipped case ``openfoam_diamond`` (50 steps of 0.1 ms, k = 50 OpenFOAM steps each, after
-the gated static start) is run once and checked:
+The shipped case ``openfoam_diamond`` (4 forced steps of its startup history and 50 free steps
+of 0.1 ms, k = 50 OpenFOAM steps each, after the gated static start) is run once and checked:
 
 * the grid OpenFOAM wrote after the last interval is the frame chain's pose of the last logged
   state, ``R_OF x_F + r_g,O`` (``sixdof_jax.env.frames.cfd_pose``) applied to the undisplaced
@@ -10,10 +10,12 @@ the gated static start) is run once and checked:
 * every step's coefficients are the ``forces`` function object's last row of that interval,
   converted here independently (moment to the CG, grid → body axes, POST2 signs, on the
   step's dynamic pressure);
+* the startup history's forced steps come first (paper IV.B), then free flight from t0;
 * the free pitch oscillation, started at 2° nose up, decays: each extreme of the pitch angle
   is smaller than the one before;
-* a 6-step run of the same case whose server is killed mid-run, restarted on the same case and
-  resumed with ``--resume`` equals the first 6 steps of that run bit for bit (each interval
+* a 6-step run of the same case (its history and 2 free steps) whose server is killed in step 3,
+  restarted on the same case and resumed with ``--resume`` equals the first 6 steps of that
+  run bit for bit (each interval
   restarts OpenFOAM from the time directory the last one wrote, so a resumed interval is the
   same computation).
 """
@@ -89,7 +91,8 @@ def test_the_grid_is_where_the_frame_chain_put_it(reference):
     case = load_case(reference["case"])
     ref = case_coupling(case).ref
     last = reference["log"][-1]
-    assert last["step"] == case.n_steps - 1 and len(reference["log"]) == case.n_steps
+    n = len(reference["log"])
+    assert n == case.n_steps + 4 and last["step"] == n - 1  # 4 history steps first
     pose = sj.cfd_pose(case.model.planet, state_of(last), last["t"], ref)
     T = np.asarray(grid_transform_nd(pose))
     project = reference["project"]
@@ -134,8 +137,16 @@ def _dynamic_pressure(case, x, t):
     return 0.5 * rho * float(v @ v)
 
 
+def test_the_startup_history_comes_first(reference):
+    log = reference["log"]
+    forced = [r["forced"] for r in log]
+    n_hist = forced.count(True)
+    assert n_hist == 4 and forced == [True] * n_hist + [False] * (len(log) - n_hist)
+    assert abs(log[n_hist]["t"]) < 1e-15 and log[0]["t"] < 0
+
+
 def test_the_free_pitch_oscillation_decays(reference):
-    att = np.asarray([r["att"] for r in reference["log"]])
+    att = np.asarray([r["att"] for r in reference["log"] if not r["forced"]])
     theta = np.degrees(2 * np.arctan2(att[:, 2], att[:, 0]))  # planar: a turn about y
     ext = [theta[i] for i in range(1, len(theta) - 1)
            if (theta[i] - theta[i - 1]) * (theta[i + 1] - theta[i]) < 0]
@@ -148,7 +159,8 @@ def test_the_free_pitch_oscillation_decays(reference):
 
 
 def test_a_killed_server_resumed_equals_the_uninterrupted_run(reference, tmp_path):
-    case, project = _case(tmp_path, N_CUT), Path(copy_case(tmp_path / "project"))
+    # 4 history steps and 2 free ones: the server dies in step 3, inside the history
+    case, project = _case(tmp_path, N_CUT - 4), Path(copy_case(tmp_path / "project"))
     out = tmp_path / "out"
     srv = _server(project).start()
     n_static = len(_intervals(reference["project"], 10 ** 6)) - len(reference["log"])
