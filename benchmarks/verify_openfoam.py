@@ -45,9 +45,10 @@ def _setup_jax():
 
 
 def case_text(base: Path, *, k: int, n_steps: int, freeze: str, dt_fs: float) -> str:
-    """The shipped case with k, Δt = k Δt_fs, n_steps and freeze replaced."""
+    """The shipped case with k, Δt = k Δt_fs, n_steps and freeze replaced, and without its
+    ``[startup]`` history: both sides start from the static solution at t0."""
     out = []
-    for ln in base.read_text().splitlines():
+    for ln in base.read_text().split("\n[startup]")[0].splitlines():
         key = ln.split("=")[0].strip()
         if key == "k":
             ln = f"k = {k}"
