@@ -136,10 +136,8 @@ class _Bare:
 
 
 def _bare_aero():
-    """An aero model that is a bare ``pure_callback`` with one argument (the flight condition,
-    t, step and dt as one vector) whose host function returns a fixed reply: the floor of a
-    callback *inside the drop's step* (the step's own kernels run as separate kernels once a
-    loop calls back into Python; docs/speed.md)."""
+    """An aero model that is a bare one-argument ``pure_callback`` (fc, t, step, dt as one
+    vector) answering a fixed reply: the floor of a callback inside the drop's step."""
     import jax
     import jax.numpy as jnp
     from sixdof_jax.aero.base import Aero, AeroResult
@@ -179,7 +177,6 @@ class _Fixed:
 
     def __init__(self):
         from oracles.interface import OracleReply
-
         self.reply = OracleReply(C=np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]))
 
     def evaluate(self, request):
