@@ -2,6 +2,8 @@
 on exact (jax.jacfwd) derivatives, from a guess 2 deg off in elevation and azimuth; the found
 angles checked by an independent point-mass propagation (tests/optimize/pointmass.py)."""
 
+import csv
+import json
 import math
 
 import numpy as np
@@ -71,3 +73,64 @@ def test_target_beyond_reach_says_how_far(shell):
     pn, pe, _ = pointmass.impact(20.0, res.x["initial.azimuth_deg"])
     reach = math.hypot(pn, pe) / 1e3
     assert f"maximum range {reach:.1f} km" in res.message
+
+
+# ---- the command line (in this file: its programs are those compiled above)
+
+
+def _case_file(tmp_path, replace=None):
+    text = (pointmass.CASES / "shell_155.toml").read_text()
+    for old, new in (replace or {}).items():
+        assert old in text
+        text = text.replace(old, new)
+    p = tmp_path / "shell.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.slow
+def test_sixdof_target_writes_the_solution_and_the_trajectory(tmp_path, capsys):
+    from sixdof_jax.cli import main
+
+    out = tmp_path / "aim"
+    assert main(["target", str(_case_file(tmp_path)), "--out", str(out)]) == 0
+    d = json.loads((out / "target.json").read_text())
+    assert d["converged"] and d["case"] == "shell_155" and d["method"] == "lm"
+    assert d["max_violation"] < 0.01 and d["n_iterations"] <= 10
+    pn, pe, _ = pointmass.impact(d["x"]["initial.elevation_deg"],
+                                 d["x"]["initial.azimuth_deg"])
+    assert math.hypot(pn - TARGET_N, pe - TARGET_E) < 1.0
+    # the trajectory as sixdof run writes it: its last row is the impact point
+    rows = list(csv.DictReader((out / "trajectory.csv").open()))
+    assert float(rows[-1]["alt_m"]) == pytest.approx(0.0, abs=1e-6)
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["event"] == "ground_impact"
+    assert summ["t_event_s"] == pytest.approx(d["t_event_s"])
+    assert (out / "convergence.png").stat().st_size > 1000
+    # not converged (one iteration allowed): exit 1, every output still written
+    out1 = tmp_path / "one"
+    path = _case_file(tmp_path, {"max_iterations = 10": "max_iterations = 1"})
+    assert main(["target", str(path), "--out", str(out1)]) == 1
+    d1 = json.loads((out1 / "target.json").read_text())
+    assert not d1["converged"] and d1["n_iterations"] == 1 and len(d1["history"]) == 2
+    assert (out1 / "trajectory.csv").is_file() and (out1 / "convergence.png").is_file()
+    assert "not converged after 1 iterations" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("guess = 36.2", "guess = 75.0", "guess 75 is outside its bounds [5, 70]"),
+    ('quantity = "north_m"', 'quantity = "northing"', "no event quantity 'northing'"),
+    ('method = "lm"', 'method = "newton"', "[target] method: 'newton' is not one of"),
+    ("max_iterations = 10", "max_iterations = 10\nfoo = 1", "[target] foo: unknown key"),
+    ('name = "initial.azimuth_deg"', 'name = "initial.azimuth"',
+     "no initial term 'azimuth'"),
+    ("eq = 11000.0", "eq = 11000.0\nlo = 1.0", "not both"),
+])
+def test_sixdof_target_refuses_a_bad_table_in_one_line(tmp_path, capsys, old, new, words):
+    from sixdof_jax.cli import main
+
+    out = tmp_path / "out"
+    assert main(["target", str(_case_file(tmp_path, {old: new})), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err and "shell.toml" in err
+    assert not out.exists()  # refused before anything was computed
