@@ -42,7 +42,6 @@ def geodetic_height(r):
     f = 1 / 298.257223563
     b = A_E * (1 - f)
     e2 = f * (2 - f)
-    ep2 = e2 / (1 - e2)
     x, y, z = r
     p = math.hypot(x, y)
     F = 54 * b * b * z * z

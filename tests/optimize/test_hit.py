@@ -6,7 +6,6 @@ import csv
 import json
 import math
 
-import numpy as np
 import pymap3d
 import pytest
 
