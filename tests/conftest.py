@@ -46,7 +46,7 @@ jax.config.update("jax_enable_x64", True)
 
 @pytest.fixture
 def fake(monkeypatch):
-    """The fake ``fun3d`` package (tests/fake_fun3d) importable, fresh for the test."""
+    """The fake ``fun3d`` package (oracles/fake_fun3d) importable, fresh for the test."""
     from tests.fun3d_helpers import FAKE
 
     monkeypatch.syspath_prepend(FAKE)

@@ -12,7 +12,10 @@ import numpy as np
 
 from oracles.interface import FlightCondition, OracleRequest
 
-FAKE = os.path.join(os.path.dirname(__file__), "fake_fun3d")
+#: the one fake ``fun3d`` (oracles/fake_fun3d: shipped, so that notebooks/coupled.ipynb finds it
+#: from an installed package; the suite uses the same copy)
+FAKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "oracles",
+                    "fake_fun3d")
 
 A_REF = 340.29399  # sea-level speed of sound [m/s]
 RHO = 1.2249991558877122

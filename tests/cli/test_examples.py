@@ -122,17 +122,11 @@ def test_a_data_name_that_is_neither_a_file_nor_shipped_is_reported(tmp_path, ca
     assert range_path(tmp_path / "anf_shot1.csv") == tmp_path / "anf_shot1.csv"
 
 
-def test_the_shipped_fake_fun3d_is_the_suites_fake():
-    """oracles/fake_fun3d (what notebooks/coupled.ipynb serves from an installed package) is
-    tests/fake_fun3d with its module state moved to fun3d/_state.py: the same code."""
-    ship, orig = ROOT / "oracles" / "fake_fun3d" / "fun3d", ROOT / "tests" / "fake_fun3d" / "fun3d"
-    for f in ("solvers.py", "interface.py"):
-        a = (ship / f).read_text().replace("from ._state import", "from . import")
-        assert a == (orig / f).read_text(), f
-    init = (orig / "__init__.py").read_text()
-    body = init.split("import json\nimport os\nimport sys\n")[1].split("from . import")[0]
-    assert body in (ship / "_state.py").read_text()
-    # and it runs as `fun3d` from its directory, as the notebook's server imports it
+def test_the_shipped_fake_fun3d_imports_as_fun3d_from_its_directory():
+    """oracles/fake_fun3d (the suite's one fake, which notebooks/coupled.ipynb serves from an
+    installed package) runs as ``fun3d`` from its directory, as the notebook's server imports
+    it."""
+    ship = ROOT / "oracles" / "fake_fun3d" / "fun3d"
     r = subprocess.run([sys.executable, "-c", "import fun3d, fun3d.solvers; fun3d.reset(); "
                         "print(len(fun3d.CALLS), fun3d.STATE['n_iterate'])"],
                        cwd=ship.parent, capture_output=True, text=True, timeout=120)

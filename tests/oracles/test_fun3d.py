@@ -1,4 +1,4 @@
-"""Tests for the FUN3D backend (oracles/fun3d) against the fake ``fun3d`` in tests/fake_fun3d.
+"""Tests for the FUN3D backend (oracles/fun3d) against the fake ``fun3d`` in oracles/fake_fun3d.
 
 References: the frame chain (``sixdof_jax.env.frames.cfd_pose`` of the interpolated substep
 states, computed here from the trajectory's own states) for the transforms; a force and moment

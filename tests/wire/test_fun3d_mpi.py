@@ -2,7 +2,7 @@
 
 Servers are ``mpiexec -n N python -m oracles.wire.server --oracle fun3d`` child processes
 (MPICH's mpiexec from the ``mpich`` wheel, mpi4py) on 127.0.0.1 with the fake ``fun3d`` of
-tests/fake_fun3d on their PYTHONPATH. On a communicator of size N the fake's rank r owns the
+oracles/fake_fun3d on their PYTHONPATH. On a communicator of size N the fake's rank r owns the
 surface nodes r::N and returns only those, as FUN3D returns each rank's partition; it logs
 every call with its rank (``FAKE_FUN3D_LOG``). The client is the numpy wire client with
 requests built by hand (tests/fun3d_helpers.py ``_moving_requests``): no JAX here.

@@ -1,7 +1,7 @@
 """The FUN3D backend served over a real socket: ``sixdof serve --oracle fun3d --project DIR``.
 
 Servers are child processes on 127.0.0.1 (``oracles.coordinator.ServerProcess``) with the fake
-``fun3d`` of tests/fake_fun3d on their PYTHONPATH; the fake writes every call it gets to a JSON
+``fun3d`` of oracles/fake_fun3d on their PYTHONPATH; the fake writes every call it gets to a JSON
 log (``FAKE_FUN3D_LOG``), so the test reads what the solver was handed in the other process.
 
 References: the frame chain (``cfd_pose`` / ``grid_transform_nd`` of the substep states

@@ -1,9 +1,9 @@
-"""A fake of FUN3D's Python API (``fun3d.solvers.Flow``, ``fun3d.interface``) for the tests
-(shipped copy: ``oracles/fake_fun3d``).
+"""A fake of FUN3D's Python API (``fun3d.solvers.Flow``, ``fun3d.interface``) for the tests and
+notebooks/coupled.ipynb (the project's one fake: FUN3D cannot be installed here).
 
 It implements the calls public code makes (docs/design.md section 5) over the ANF surrogate on
 a small cylindrical surface mesh and records every call it gets in :data:`CALLS`. Tests put
-``tests/fake_fun3d`` on ``sys.path`` to import it as ``fun3d``; it is not our code's API and
+``oracles/fake_fun3d`` on ``sys.path`` to import it as ``fun3d``; it is not our code's API and
 it reads its settings from the project's ``fun3d.nml`` the way FUN3D would.
 
 Module state (reset with :func:`reset`):
