@@ -19,7 +19,7 @@
 * ``fun3d-pose``: one wire round trip carrying the coupled driver's substep pose (k = 1, 4,
   16, 64 substeps, two jets; what a FUN3D server reads) against the same step without a pose,
   served by ``oracles.wire.server.OracleServer`` in a thread (numpy only).
-* ``fun3d-mpi``: the served fake FUN3D of tests/fake_fun3d on ``mpiexec -n 1`` (the baseline)
+* ``fun3d-mpi``: the served fake FUN3D of oracles/fake_fun3d on ``mpiexec -n 1`` (the baseline)
   against ``-n N`` (``--ranks``): what rank 0's broadcast, the ranks' agreement and the load
   ``Allreduce`` add per step. Needs ``mpiexec`` and mpi4py.
 
@@ -431,7 +431,7 @@ def _served_fun3d(ranks, steps, base: Path):
            "--oracle", "fun3d", "--project", str(project), "--set", "r_cg_grid=[5.5, 0, 0]",
            "--set", f"S_grid={math.pi / 4!r}", "--set", "L_grid=1.0",
            "--set", f"q_ref_Pa={_Q_REF!r}", "--set", "jet_bc=[3, 4]"]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests" /
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "oracles" /
                                                                       "fake_fun3d")]))
     env.pop("FAKE_FUN3D_LOG", None)
     env.pop("FAKE_FUN3D_FAULTS", None)
