@@ -67,7 +67,9 @@ def histograms(table, path, *, columns=HIST_COLUMNS, title: str = "") -> Path:
         if c in table:
             v = np.asarray(table[c], dtype=float)[good]
             v = v[np.isfinite(v)]
-            if v.size > 1 and np.ptp(v) > 0:
+            # a spread below round-off of the values (every sample ending at the stop
+            # altitude, ~1e-13 m) is no spread: hist cannot bin it
+            if v.size > 1 and np.ptp(v) > 1e-9 * max(1.0, float(np.abs(v).max())):
                 cols.append((c, v))
     n = max(1, len(cols))
     ncol = min(3, n)
