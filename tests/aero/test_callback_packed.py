@@ -226,3 +226,28 @@ def test_floats_namespace_counts_like_searchsorted_right():
     assert math.isnan(xc) and out is True
     assert interp.clamp(2.0, 0.0, 1.0, interp.floats) == (1.0, True)
     assert interp.clamp(0.5, 0.0, 1.0, interp.floats) == (0.5, False)
+
+
+def test_the_coupled_pose_reaches_the_oracle_leaf_by_leaf():
+    """The coupled driver's pose (:class:`~sixdof_jax.cfd.coupled.CoupledPose`) has its fields
+    out of alphabetical order (``t_nd`` before ``sub_T_nd``, ``sub_T_nd`` before ``sub_R_OF``),
+    and the dict the bridge makes of it comes back from a JAX transformation with its keys
+    sorted. The packed row must follow one order on both sides, or ``sub_T_nd`` reaches the
+    server as a slice of ``sub_R_OF`` (a bug found by the OpenFOAM tests)."""
+    from sixdof_jax.cfd.coupled import CoupledPose
+
+    rec = Recorder()
+    cb = Callback(rec)
+    k, n_jets = 4, 2
+    shapes = {"sub_t_nd": (k,), "sub_T_nd": (k, 4, 4), "sub_R_OF": (k, 3, 3),
+              "jet_p0": (k, n_jets), "jet_PR": (k, n_jets), "jet_TR": (k, n_jets),
+              "R_OF": (3, 3), "t_nd": ()}
+    rng = np.random.default_rng(7)
+    pose = CoupledPose(**{f: rng.normal(size=shapes.get(f, (3,)) if f.startswith("sub_")
+                                         or f in shapes else (3,))
+                          for f in CoupledPose._fields})
+    jax.jit(lambda fc, p: cb(fc, _ctx(0.5, 1, 1e-3, p)).C)(FlightCondition(*ODD), pose)
+    (req,) = rec.requests
+    assert set(req.pose) == set(CoupledPose._fields)
+    for name, value in pose._asdict().items():
+        np.testing.assert_array_equal(req.pose[name], value, err_msg=name)
