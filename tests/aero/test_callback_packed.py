@@ -243,9 +243,7 @@ def test_the_coupled_pose_reaches_the_oracle_leaf_by_leaf():
               "jet_p0": (k, n_jets), "jet_PR": (k, n_jets), "jet_TR": (k, n_jets),
               "R_OF": (3, 3), "t_nd": ()}
     rng = np.random.default_rng(7)
-    pose = CoupledPose(**{f: rng.normal(size=shapes.get(f, (3,)) if f.startswith("sub_")
-                                         or f in shapes else (3,))
-                          for f in CoupledPose._fields})
+    pose = CoupledPose(**{f: rng.normal(size=shapes.get(f, (3,))) for f in CoupledPose._fields})
     jax.jit(lambda fc, p: cb(fc, _ctx(0.5, 1, 1e-3, p)).C)(FlightCondition(*ODD), pose)
     (req,) = rec.requests
     assert set(req.pose) == set(CoupledPose._fields)
