@@ -26,9 +26,11 @@ from jax.sharding import Mesh, PartitionSpec
 
 from sixdof_jax._checks import all_concrete
 from sixdof_jax.aero.callback import clear_oracle_errors
+from sixdof_jax.batch import kept
 from sixdof_jax.core.events import any_ground_impact
 from sixdof_jax.core.impact import refine_impact
-from sixdof_jax.core.integrate import Settings, Trajectory, check_settings, finish, run
+from sixdof_jax.core.integrate import (Settings, Trajectory, _stop_level, check_settings,
+                                       finish, run)
 from sixdof_jax.core.memory import check_saved_size, sample_bytes
 from sixdof_jax.env.planet import check_flat_rotation
 
@@ -94,7 +96,9 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
             ``reduce_every = save_every``); ``save_every`` must be a multiple of it. With
             ``save_every = n_steps`` only the start and the end are saved.
         **propagate_kwargs: as for :func:`~sixdof_jax.core.integrate.propagate` (``dt``,
-            ``n_steps``, ...). Array-valued ones are shared by the batch.
+            ``n_steps``, ...). Array-valued ones are shared by the batch. ``stop_alt_m``
+            defaults to ``"auto"`` as there: a ground stop at 0 m for each member that starts
+            above 0 m, none for one that starts at or below it.
 
     Returns:
         A :class:`~sixdof_jax.core.integrate.Trajectory` whose leaves have a leading batch axis;
@@ -139,7 +143,14 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
         raise ValueError("progress is for one trajectory (propagate); a batch has none")
     check_settings(aero=model.aero, **{k: kw[k] for k in ("dt", "n_steps", "save_every",
                                                            "scheme", "freeze") if k in kw})
-    stop_alt_m = kw.pop("stop_alt_m", 0.0)
+    stop_alt_m = kw.pop("stop_alt_m", "auto")
+    # "auto" (propagate's default): a ground stop at 0 m for a member starting above it, none
+    # for one starting at or below it, member by member inside the program
+    auto = isinstance(stop_alt_m, str)
+    if auto and stop_alt_m != "auto":
+        raise ValueError(f"stop_alt_m must be a height [m], None or 'auto', got {stop_alt_m!r}")
+    if auto:
+        stop_alt_m = 0.0
     t_final = kw.pop("t_final", None)
     # the RK4 stages written out: under vmap XLA fuses across them (core.rk4); the ground
     # crossings refined afterwards, member by member, and only when a member hit the ground
@@ -163,8 +174,10 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     n_pad = -B % chunk  # every device gets the same share of every chunk
     model, x0 = _pad(model, m_axes, n_pad), _pad(x0, x_axes, n_pad)
     fn, refine = _compiled(jax.tree.structure(model), tuple(m_axes), jax.tree.structure(x0),
-                           tuple(x_axes), settings, devices)
+                           tuple(x_axes), settings, devices, auto)
     level = stop_alt_m
+    # what determines the two programs besides their inputs (a kept program's key)
+    static = kept.static_text((tuple(m_axes), tuple(x_axes), settings, len(devices), auto))
     # the ground crossings: refined by a second program, on values only for a chunk in which
     # a member hit the ground (statuses read back); traced, both run as one
     concrete = all_concrete((model, x0, dynamic))
@@ -179,13 +192,13 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
         dyn = dynamic
         if concrete:  # inputs committed to one device (a kept program's outputs): to the mesh
             m, x, dyn = _placed((m, x, dynamic), (m_axes, x_axes, None), devices)
-        out = fn(m, x, dyn)
+        out = kept.call("batch", fn, (m, x, dyn), static)
         if reduce is not None:
             out, acc = out
         if level is not None:
             traj, x_hit = out
-            out = traj if concrete and not any_ground_impact(traj.status) else refine(
-                m, traj, x_hit, level)
+            out = traj if concrete and not any_ground_impact(traj.status) else kept.call(
+                "refine", refine, (m, traj, x_hit, level), static)
         return out if reduce is None else (out, acc)
 
     if chunk == B + n_pad:
@@ -230,13 +243,15 @@ _KWARGS = ("dt", "n_steps", "save_every", "t0", "scheme", "t_final", "stop_alt_m
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(m_def, m_axes, x_def, x_axes, settings, devices):
+def _compiled(m_def, m_axes, x_def, x_axes, settings, devices, auto=False):
     """The jitted batched programs, built once per structure, axes, settings and devices:
     the run, returning ``(trajectory, x_hit)`` with the ground crossings not yet refined, and
     the refinement, ``(model, trajectory, x_hit, level) -> trajectory``."""
     def one(m, x, dyn):
-        return run(m, x, dyn["dt"], dyn["t0"], dyn["t_final"], dyn["stop_alt_m"],
-                   settings=settings)
+        level = dyn["stop_alt_m"]
+        if auto:  # the member's own level: 0 m, or never reached (then never refined)
+            level = _stop_level(m, x, dyn["t0"], "auto")
+        return run(m, x, dyn["dt"], dyn["t0"], dyn["t_final"], level, settings=settings)
 
     # per-leaf axes as pytrees: vmap reads None leaves of an in_axes tree as "broadcast"
     m_axes_tree = m_def.unflatten(m_axes)

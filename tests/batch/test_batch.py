@@ -206,3 +206,29 @@ def test_a_batch_that_does_not_hit_the_ground_runs_no_refinement(monkeypatch):
     one = propagate(model, jax.tree.map(lambda v: v[0], x0s), dt=0.05, n_steps=8,
                     save_every=4, stop_alt_m=998.0)
     np.testing.assert_allclose(float(hit.t_event[0]), float(one.t_event), rtol=1e-12)
+
+
+def test_batch_default_stop_is_propagates_auto_member_by_member():
+    # stop_alt_m defaults to "auto" as in propagate: a member starting at 0 m sinking runs
+    # its steps (no ground stop; with 0.0 it would end at step 0), one starting above 0 m
+    # stops at the ground, in the same batch
+    model = flat_model(aero.DragCoefficient(C_D=jnp.asarray(0.3)))
+    x0s = State(r_I=jnp.array([[0.0, 0.0, 0.0], [0.0, 0.0, -3.0]]),
+                v_B=jnp.tile(jnp.array([100.0, 0.0, 10.0]), (2, 1)),
+                att=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (2, 1)),
+                omega_B=jnp.zeros((2, 3)))
+    kw = dict(dt=0.05, n_steps=8, save_every=4)
+    tr = propagate_batch(model, x0s, devices=jax.devices()[:1], **kw)
+    assert [int(s) for s in tr.status] == [0, 1]  # running to the end; ground impact
+    np.testing.assert_allclose(float(tr.t_end[0]), 8 * 0.05, rtol=1e-15)
+    free = propagate(model, jax.tree.map(lambda v: v[0], x0s), stop_alt_m=None, **kw)
+    hit = propagate(model, jax.tree.map(lambda v: v[1], x0s), stop_alt_m=0.0, **kw)
+    assert hit.event == "ground_impact"
+    np.testing.assert_allclose(np.asarray(tr.x_end.r_I[0]), np.asarray(free.x_end.r_I),
+                               rtol=1e-13)
+    np.testing.assert_allclose(float(tr.t_event[1]), float(hit.t_event), rtol=1e-12)
+    # an explicit level is still one level for the whole batch; a bad word is refused
+    both = propagate_batch(model, x0s, stop_alt_m=0.0, devices=jax.devices()[:1], **kw)
+    assert int(both.status[0]) == 1 and float(both.t_end[0]) == 0.0
+    with pytest.raises(ValueError, match="stop_alt_m"):
+        propagate_batch(model, x0s, stop_alt_m="ground", **kw)
