@@ -17,6 +17,7 @@ The same problems, the same compiled propagation, in one run (``docs/targeting.m
 Evaluations count propagations: ours, one per iterate (values and derivatives together);
 the baseline, each primal run scipy asked for. Wall times exclude the compile (every
 program is warmed first) and are medians of ``--repeats``; load and commit are printed.
+XLA:CPU's small-loop option is on (``sixdof_jax.config.small_loops``, docs/speed.md).
 
     python benchmarks/bench_target.py [--repeats 3] [--skip-auglag]
 """
@@ -29,9 +30,15 @@ import statistics
 import subprocess
 import time
 
-import jax
-import numpy as np
-from scipy.optimize import least_squares, minimize
+from sixdof_jax import config as _config
+
+# XLA:CPU's small-loop option, as the sixdof command and docs/speed.md recommend for one
+# trajectory (both sides get it; SIXDOF_JAX_SMALL_LOOP_BYTES=off to compare without it)
+_config.small_loops()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.optimize import least_squares, minimize  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -134,7 +141,7 @@ def main() -> None:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
     print(f"commit {commit}; load {os.getloadavg()}; jax {jax.__version__}; "
-          f"{jax.devices()[0].platform}")
+          f"{jax.devices()[0].platform}; XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
     shell = sj.load_case("shell_155")
     cone = coning_problem()
     runs = [

@@ -15,7 +15,8 @@ Inner loop: L-BFGS directions from ``optax.scale_by_lbfgs`` with an Armijo backt
 L (values only: primal propagations), until the gradient or the decrease is small. Outer
 loop: ``λ_eq += μ g``, ``λ_in = max(0, λ_in + μ g)``; μ grows fourfold when the worst
 violation did not fall by four. Converged when every constraint is within its tolerance and
-the inner loop converged. The multipliers are reported as ``∂J*/∂b`` in physical units.
+the inner loop converged or the cost changed by less than ``ftol`` (relative) over the
+outer iteration. The multipliers are reported as ``∂J*/∂b`` in physical units.
 """
 
 from __future__ import annotations
@@ -80,7 +81,8 @@ def _setup(ev):
 
 
 def solve_auglag(ev, *, max_outer: int = 12, max_inner: int = 40, mu0: float = 10.0,
-                 gtol: float = 1e-6, memory: int = 10, callback=None) -> Result:
+                 gtol: float = 1e-6, ftol: float = 1e-4, memory: int = 10,
+                 callback=None) -> Result:
     """Minimize with the augmented-Lagrangian method (module docstring)."""
     S = _setup(ev)
     rows, L = ev.rows, ev.layout
@@ -93,9 +95,11 @@ def solve_auglag(ev, *, max_outer: int = 12, max_inner: int = 40, mu0: float = 1
     history, t0 = [], time.perf_counter()
     n_val = n_grad = 0
     prev_v, converged, inner_ok, outer = np.inf, False, False, 0
+    prev_cost = np.inf
     c = cost = aux = None
+    tx = optax.scale_by_lbfgs(memory_size=memory)
+    update = jax.jit(tx.update)  # eager, its loops would be traced and compiled every call
     for outer in range(1, max_outer + 1):
-        tx = optax.scale_by_lbfgs(memory_size=memory)
         state = tx.init(w)
         inner_ok = False
         for _ in range(max_inner):
@@ -105,7 +109,7 @@ def solve_auglag(ev, *, max_outer: int = 12, max_inner: int = 40, mu0: float = 1
             if gn < gtol:
                 inner_ok = True
                 break
-            d, state = tx.update(g, state, w)
+            d, state = update(g, state, w)
             slope = float(jnp.dot(g, d))
             if not slope > 0:  # not a descent direction: restart from the gradient
                 state, d, slope = tx.init(w), g, float(jnp.dot(g, g))
@@ -132,9 +136,11 @@ def solve_auglag(ev, *, max_outer: int = 12, max_inner: int = 40, mu0: float = 1
                             wall_s=time.perf_counter() - t0))
         if callback:
             callback(history[-1])
-        if np.all(viol <= rows.tol) and inner_ok:
+        settled = inner_ok or abs(float(cost) - prev_cost) <= ftol * (1.0 + abs(float(cost)))
+        if np.all(viol <= rows.tol) and settled:
             converged = True
             break
+        prev_cost = float(cost)
         lam_eq = lam_eq + mu * g_eq
         lam_in = jnp.maximum(0.0, lam_in + mu * g_in)
         if worst > 0.25 * prev_v:
