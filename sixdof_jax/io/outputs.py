@@ -29,6 +29,7 @@ from sixdof_jax.aero.base import loads_B
 from sixdof_jax.aero.models import NoAero
 from sixdof_jax.core.airdata import air_data
 from sixdof_jax.core.events import Event
+from sixdof_jax.core.propulsion import PropelledVehicle
 from sixdof_jax.env.planet import R_EI, R_VE
 from sixdof_jax.env.kinematics import euler_rel, v_rel_E
 from sixdof_jax.io.ranges import range_components, start_azimuth
@@ -141,7 +142,9 @@ def _sample(model, x, t, C, origin):
     # flight-path angle and azimuth of the Earth-relative velocity; the ranges from the start
     v_h = jnp.hypot(v_NED[0], v_NED[1])
     down, cross = range_components(planet, origin[1], origin[0], point)
-    n_B = F / (veh.mass(t) * G_N)
+    # the specific force an accelerometer at the CG reads: aerodynamic plus thrust (a motor)
+    F_T = veh.thrust_loads(t, ad)[0] if isinstance(veh, PropelledVehicle) else 0.0
+    n_B = (F + F_T) / (veh.mass(t) * G_N)
     v, w = ad.v_air_B[1], ad.v_air_B[2]
     azi = jnp.mod(jnp.arctan2(v_NED[1], v_NED[0]) * _R2D, 360.0)
     vals += [

@@ -159,12 +159,21 @@ def test_aeroballistic_angles_reynolds_and_viscosity():
     np.testing.assert_allclose(tab["mu_Pa_s"], 1.458e-6 * T ** 1.5 / (T + 110.4), rtol=1e-13)
 
 
-def test_load_factors_are_what_an_accelerometer_reads():
+@pytest.mark.parametrize("motor", [False, True], ids=["aero", "aero_and_thrust"])
+def test_load_factors_are_what_an_accelerometer_reads(motor):
     from sixdof_jax.aero.models import BodyCoefficients
+    from sixdof_jax.core.propulsion import PropelledVehicle, ThrustCurve
 
     planet = Planet.flat()
     aero = BodyCoefficients(C=jnp.array([0.3, 0.05, 0.2, 0.0, 0.0, 0.0]))
     model = _model(planet, aero=aero)
+    if motor:  # a tilted, burning motor: its thrust is part of what the accelerometer reads
+        e = np.array([1.0, 0.1, -0.2]) / np.linalg.norm([1.0, 0.1, -0.2])
+        thrust = ThrustCurve(t_s=jnp.array([0.0, 1.0]), F_N=jnp.array([400.0, 300.0]),
+                             mdot_kg_s=jnp.array([0.2, 0.2]), e_B=jnp.asarray(e),
+                             r_B_m=jnp.zeros(3))
+        veh = PropelledVehicle.from_vehicle(model.vehicle, thrust, m_dry_kg=9.0)
+        model = dataclasses.replace(model, vehicle=veh)
     x0 = sj.initial_state(planet, lat=0.0, lon=0.0, alt=3000.0, v_NED=[250.0, 0.0, 0.0],
                           euler=[0.0, 0.0, 0.0], omega_B=[0.0, 0.0, 0.0])
     dt = 1e-3
