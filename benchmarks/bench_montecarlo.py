@@ -6,7 +6,10 @@ Rows (one table, the same samples and devices throughout):
 * ``sixdof montecarlo siad_2643_mc --samples N`` as a user runs it (a child process through
   the ``sixdof`` entry point: import, case, sampling, every chunk, outputs), with a fresh
   persistent compilation cache (**cold**) and then again with that cache (**warm**); its peak
-  resident memory (the child's own ``ru_maxrss``, printed by it at exit);
+  resident memory (the child's own ``ru_maxrss``, printed by it at exit); first with its
+  programs traced on every run (``SIXDOF_JAX_EXPORTED=off``: only their compiles cached, the
+  state before :mod:`sixdof_jax.batch.kept`), then as shipped (kept ``jax.export`` programs);
+  the four runs' ``samples.csv`` are compared byte for byte;
 * in this process, warm: the runner (:func:`sixdof_jax.montecarlo.run`, in memory, no plots)
   and, as the rate baseline, :func:`~sixdof_jax.batch.propagate_batch` of the same dispersed
   samples in the same chunks at ``save_every = n_steps`` (the trajectory's start and end
@@ -60,9 +63,9 @@ _CHILD = ("import atexit, resource, sys\n"
           "sys.exit(main(sys.argv[1:]))\n")
 
 
-def cli(args, cache: Path) -> tuple[float, float, str]:
+def cli(args, cache: Path, **extra_env) -> tuple[float, float, str]:
     """``sixdof ARGS`` in a child process: (wall s, peak RSS GiB, stdout)."""
-    env = dict(os.environ, SIXDOF_JAX_CACHE=str(cache))
+    env = dict(os.environ, SIXDOF_JAX_CACHE=str(cache), **extra_env)
     env.pop("XLA_FLAGS", None)  # the command's own choice of devices, as a user gets it
     t = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", _CHILD, *args], env=env, capture_output=True,
@@ -131,8 +134,16 @@ def main(argv=None) -> int:
         tmp = Path(tmp)
         cmd = ["montecarlo", CASE, "--samples", str(N), "--seed", str(args.seed),
                "--no-plots", "--no-progress"]
+        # before: the programs traced on every run, only their compiles cached
+        # (SIXDOF_JAX_EXPORTED=off); after: kept as jax.export programs (batch/kept.py)
+        traced = dict(SIXDOF_JAX_EXPORTED="off")
+        cold_t, rss_cold_t, _ = cli(cmd + ["--out", str(tmp / "c")], tmp / "cache_t", **traced)
+        warm_t, rss_warm_t, _ = cli(cmd + ["--out", str(tmp / "d")], tmp / "cache_t", **traced)
         cold, rss_cold, text = cli(cmd + ["--out", str(tmp / "a")], tmp / "cache")
         warm, rss_warm, _ = cli(cmd + ["--out", str(tmp / "b")], tmp / "cache")
+        same = all((tmp / x / "samples.csv").read_bytes() == (tmp / "a" / "samples.csv")
+                   .read_bytes() for x in "bcd")
+        print(f"# samples.csv of the four runs byte for byte the same: {same}")
         print("# the command said: " + text.splitlines()[0] if text else "#")
 
     chunk = chunks.balanced(N, mc.chunk_size(case, n_devices=len(jax.devices())),
@@ -148,7 +159,9 @@ def main(argv=None) -> int:
     print(f"# load after: {os.getloadavg()}; chunks of {chunk} ({-(-N // chunk)} chunks)")
     print(f"\n| {'what':<58} | wall s | traj-steps/s | vs baseline | peak RSS GiB |")
     print("|---|---|---|---|---|")
-    rows = [("`sixdof montecarlo`, whole process, cold cache", cold, rss_cold),
+    rows = [("`sixdof montecarlo`, programs traced, cold cache", cold_t, rss_cold_t),
+            ("`sixdof montecarlo`, programs traced, warm cache", warm_t, rss_warm_t),
+            ("`sixdof montecarlo`, whole process, cold cache", cold, rss_cold),
             ("`sixdof montecarlo`, whole process, warm cache", warm, rss_warm),
             ("runner `mc.run` in process (warm)", t_mc, None),
             ("baseline: `propagate_batch`, save_every = n_steps (warm)", t_base, None)]

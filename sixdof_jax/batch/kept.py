@@ -50,6 +50,8 @@ SUFFIX = ".jaxexport"
 _STATE: dict[str, Path | None] = {"dir": None}
 #: the jitted calls of the programs this process has read or exported, by key
 _CALLS: dict[str, Callable] = {}
+#: the keys of programs that do not export (a host callback), not tried again
+_NOT_KEPT: set[str] = set()
 
 
 def enable(directory: Path | None) -> Path | None:
@@ -143,6 +145,8 @@ def call(name: str, fn: Callable, args: tuple, static: str):
     args = _on_one_set(args, leaves)
     leaves = jax.tree.leaves(args)
     key = _key(name, static, in_tree, leaves)
+    if key in _NOT_KEPT:
+        return fn(*args)
     run = _CALLS.get(key)
     if run is None:
         path = d / f"{name}-{key}{SUFFIX}"
@@ -150,6 +154,7 @@ def call(name: str, fn: Callable, args: tuple, static: str):
         if exp is None:
             exp = _export(fn, args)
             if exp is None:  # a host callback, an effect, another JAX: as usual
+                _NOT_KEPT.add(key)  # and not tried again in this process
                 return fn(*args)
             write(path, key, exp)
         run = jax.jit(exp.call)

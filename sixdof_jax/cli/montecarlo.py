@@ -11,7 +11,9 @@ Speed (``docs/montecarlo.md``, "Speed"): the command uses every core, one XLA ho
 core (``--devices N`` to choose; set before JAX starts its backend, so only where it has not
 started yet: when ``main`` is called from a program that already uses JAX, the first N of its
 devices are used), JAX's persistent compilation cache (``--no-cache`` to skip it;
-``SIXDOF_JAX_CACHE`` chooses the directory), and saves no trajectory unless
+``SIXDOF_JAX_CACHE`` chooses the directory) with its programs kept as ``jax.export``
+serializations in ``<cache>/batch`` (:mod:`sixdof_jax.batch.kept`: a warm run does not trace
+them; ``SIXDOF_JAX_EXPORTED=off`` skips that), and saves no trajectory unless
 ``--save-every K`` asks (the outcomes are reduced in the step loop).
 """
 
@@ -91,9 +93,14 @@ def main(args) -> int:
             return 2
         devices = devices[:args.devices]
     if not args.no_cache:
+        from sixdof_jax import _config
+        from sixdof_jax.batch import kept
         from sixdof_jax.montecarlo.cache import use_compilation_cache
 
-        use_compilation_cache()
+        d = use_compilation_cache()
+        if d is not None and _config.exported_enabled():
+            # a warm run reads its programs back instead of tracing them (batch/kept.py)
+            kept.enable(d / "batch")
     try:
         case = load_case(args.case)
         from sixdof_jax.batch.dispersions import load_dispersions

@@ -14,6 +14,7 @@ Used by the runner (:mod:`sixdof_jax.montecarlo.runner`) and by the Dask workers
 from __future__ import annotations
 
 import functools
+import json
 import os
 
 import jax
@@ -22,6 +23,7 @@ import numpy as np
 
 from sixdof_jax._pytree import replace
 from sixdof_jax.batch import dispersions as disp_mod
+from sixdof_jax.batch import kept
 from sixdof_jax.batch.sharded import propagate_batch
 from sixdof_jax.montecarlo.outcomes import OUTCOMES, PEAKS, outcomes
 
@@ -145,6 +147,22 @@ def _reduce(model, changes, traj, peaks, t0, x0, *, targets):
                     peaks=peaks)
 
 
+def _kept(name, fn, args, **static):
+    """``fn(*args, **static)``, through a kept program (:mod:`sixdof_jax.batch.kept`) when
+    the command line keeps them."""
+    if kept.directory() is None:
+        return fn(*args, **static)
+    text = json.dumps({k: spec_json(v) if k == "disp" else list(v) for k, v in static.items()},
+                      sort_keys=True)
+    return kept.call(name, _bound(fn, tuple(sorted(static.items()))), args, text)
+
+
+@functools.lru_cache(maxsize=16)
+def _bound(fn, static):
+    """``fn`` with its static arguments bound, jitted (one per program and statics)."""
+    return jax.jit(functools.partial(fn, **dict(static)))
+
+
 def _run_idx(case, disp, idx, seed, devices, save_every=None):
     """Deltas, outcomes and (with ``save_every``) the trajectories of the samples ``idx``
     (compiled once per structure and shape). The peaks are carried in the step loop
@@ -152,8 +170,8 @@ def _run_idx(case, disp, idx, seed, devices, save_every=None):
     trajectory is saved every ``save_every`` steps, or only its start and end."""
     model, x0, t0 = _uncommitted(case.model), _uncommitted(case.x0), case.t0
     targets = tuple(d.target for d in disp if not d.target.startswith("initial."))
-    deltas, changes, xb = _prepare(jnp.asarray(idx), seed, model, x0, t0, disp=tuple(disp),
-                                   targets=targets)
+    deltas, changes, xb = _kept("prepare", _prepare, (jnp.asarray(idx), seed, model, x0, t0),
+                                disp=tuple(disp), targets=targets)
     if not any(d.target.startswith("initial.") for d in disp):
         # a batched leaf is needed: the nominal state, B times
         xb = jax.tree.map(lambda a: jnp.broadcast_to(a, (len(idx),) + a.shape), x0)
@@ -165,7 +183,7 @@ def _run_idx(case, disp, idx, seed, devices, save_every=None):
     if devices is not None:
         kw["devices"] = devices
     traj, peaks = propagate_batch(mb, xb, model_axes=_axes(model, targets), x0_axes=0, **kw)
-    outs = _reduce(model, changes, traj, peaks, t0, x0, targets=targets)
+    outs = _kept("reduce", _reduce, (model, changes, traj, peaks, t0, x0), targets=targets)
     return deltas, outs, (traj if save_every is not None else None)
 
 
