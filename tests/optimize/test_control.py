@@ -43,10 +43,14 @@ def test_scheduled_moment_gives_back_its_moment_and_its_impulse():
     assert float(term.impulse()) == pytest.approx(3.5, abs=1e-12)
 
 
+@pytest.fixture(scope="module")
+def slsqp():
+    return solve(coning_problem(), method="slsqp")
+
+
 @pytest.mark.slow
-def test_jet_schedule_damps_the_coning_for_the_least_impulse():
-    prob = coning_problem()
-    res = solve(prob, method="slsqp")
+def test_jet_schedule_damps_the_coning_for_the_least_impulse(slsqp):
+    res = slsqp
     assert res.converged, res.message
     ev = res.evaluator
     # the uncontrolled shot breaks every constraint; the controlled one meets them
@@ -67,3 +71,15 @@ def test_jet_schedule_damps_the_coning_for_the_least_impulse():
     _, c_half, _ = ev.f(0.5 * res.z)
     assert c_half[0] > 0.2 or np.max(np.abs(c_half[1:])) > 10.0
     assert res.cost > 0 and res.n_jac == res.n_fun
+
+
+@pytest.mark.slow
+def test_augmented_lagrangian_on_reverse_mode_finds_the_same_schedule(slsqp):
+    res = solve(coning_problem(), method="auglag")
+    assert res.converged, res.message
+    assert all(r["met"] for r in res.constraints)
+    # the same minimum impulse as SLSQP's (the two stop at their own tolerances)
+    assert res.cost == pytest.approx(slsqp.cost, rel=0.02)
+    assert res.n_jac > 0 and res.history[-1]["max_violation"] <= 0.01
+    # the multipliers: some final-time bound is active and carries the impulse's sensitivity
+    assert any(abs(v) > 0 for v in res.multipliers.values())
