@@ -100,11 +100,12 @@ class ServerProcess:
                                      env=self.env, cwd=self.cwd, start_new_session=True,
                                      text=True, bufsize=1)
         _LIVE.add(self)
-        threading.Thread(target=self._forward, daemon=True).start()
+        self._reader = threading.Thread(target=self._forward, daemon=True)
+        self._reader.start()
         deadline = time.monotonic() + self.ready_timeout
         while not self._ready.wait(0.05):
             if self.proc.poll() is not None:
-                time.sleep(0.1)  # let the reader drain the last lines
+                self.drain()  # the last lines, for the message
                 self._cleanup()
                 raise ServerDied(self._dead_message("exited before it was ready"))
             if time.monotonic() > deadline:
@@ -112,6 +113,16 @@ class ServerProcess:
                 raise ServerDied(self._dead_message(
                     f"was not ready within {self.ready_timeout:g} s"))
         return self
+
+    def drain(self, timeout: float = 5.0) -> bool:
+        """Wait (at most ``timeout`` s) until the process's output is read to its end, so that
+        :attr:`lines` holds its last lines once it has exited; False if the output is still
+        open (a live process, or a child holding the pipe)."""
+        reader = getattr(self, "_reader", None)
+        if reader is None:
+            return True
+        reader.join(timeout)
+        return not reader.is_alive()
 
     def _forward(self):
         fh = open(self.log_path, "a") if self.log_path else None
@@ -141,6 +152,7 @@ class ServerProcess:
     def check(self) -> None:
         """Raise :class:`ServerDied` (with its last log lines) if the process has exited."""
         if self.proc is not None and self.proc.poll() is not None:
+            self.drain(1.0)
             raise ServerDied(self._dead_message("is dead"))
 
     def _dead_message(self, what):

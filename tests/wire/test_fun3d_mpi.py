@@ -277,6 +277,7 @@ def runs(tmp_path_factory):
             raise AssertionError("the server stayed busy after the session's close")
         os.kill(ranks[0], signal.SIGSTOP)
         out["rc_sigstop"] = _gone(srv, ranks)
+        srv.drain()  # the aborting rank's last line may still be in the pipe (a loaded machine)
         out["lines_sigstop"] = list(srv.lines)
         idle.sock.close()
     finally:
