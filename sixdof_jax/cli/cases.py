@@ -15,6 +15,7 @@ import tomllib
 SERVES = (
     ("dispersions", "montecarlo", "sixdof montecarlo {name} --samples 100 --seed 1 --out DIR"),
     ("fit", "reconstruct", "sixdof reconstruct {name} {data} --out DIR"),
+    ("target", "target", "sixdof target {name} --out DIR"),
 )
 
 

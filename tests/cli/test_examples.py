@@ -100,11 +100,12 @@ def test_cases_long_says_which_cases_serve_which_command(capsys):
     assert ("$ sixdof reconstruct anf_range anf_shot1.csv anf_shot2.csv anf_shot3.csv"
             in out)
     assert "$ sixdof run nesc_06 --out DIR" in out
+    assert "$ sixdof target shell_155 --out DIR" in out  # a [target] table
     rcs = out.split("\nanf_rcs_pulse\n")[1].split("\nnesc_01\n")[0]
     assert "$ sixdof run anf_rcs_pulse --out DIR   (the coupled driver" in rcs
     # a case without [dispersions] does not claim montecarlo
     nesc = out.split("\nnesc_06\n")[1].split("\nnesc_07")[0]
-    assert "montecarlo" not in nesc and "reconstruct" not in nesc
+    assert "montecarlo" not in nesc and "reconstruct" not in nesc and "target" not in nesc
     assert "anf_shot1.csv anf_shot2.csv anf_shot3.csv" in out.split("shipped range data")[1]
     assert main(["cases"]) == 0
     short = capsys.readouterr().out
