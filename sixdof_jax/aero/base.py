@@ -48,6 +48,9 @@ class AeroContext(NamedTuple):
     #: formed from, for models written in its components (``Aeroballistic``: v/V and w/V
     #: without the trigonometry of α and β); None where only the flight condition is known
     v_air_B: Any = None
+    #: geodetic altitude [m] of the state the flight condition was formed at (for decks
+    #: tabulated in altitude); None where it is not known
+    alt: Any = None
 
 
 class AeroResult(NamedTuple):

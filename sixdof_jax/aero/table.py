@@ -3,7 +3,9 @@
 A :class:`TableAero` holds one or more :class:`CoefficientTable` (one per grid: a CSV file,
 or one JSBSim function) and sums their contributions in body axes. A table has d = 1..4
 breakpoint axes, each one of the flight-condition variables of :data:`VARIABLES` (SI:
-angles in radians), and k outputs on that grid. Every array is a pytree leaf, so ``grad``
+angles in radians; ``Re`` on the vehicle's L; ``alt`` the geodetic altitude [m], which the
+propagator passes in ``AeroContext.alt``: a context without it is an error), and k outputs
+on that grid. Every array is a pytree leaf, so ``grad``
 reaches both the query and the **table values** (a fit can move the nodes), and a Monte Carlo
 can disperse them by path (``"aero.tables.0.values"``). Interpolation is
 :func:`oracles.tables.interpolate` (multilinear or tensor-product monotone cubic), the same
@@ -62,7 +64,8 @@ __all__ = ["AXES", "EXTRAPOLATE", "FACTORS", "SLOTS", "VARIABLES", "CoefficientT
            "TableAero", "deck", "split_output"]
 
 #: the flight-condition variables a breakpoint axis may be (SI; angles in radians)
-VARIABLES = ("mach", "alpha", "beta", "alpha_t", "phi", "Re")
+#: (``alt``: geodetic altitude [m], from the context, ``AeroContext.alt``)
+VARIABLES = ("mach", "alpha", "beta", "alpha_t", "phi", "Re", "alt")
 #: the coefficient slots of each axes declaration
 SLOTS = {"body": ("C_A", "C_Y", "C_N", "C_LL", "C_M", "C_LN"),
          "wind": ("C_D", "C_Y", "C_L", "C_LL", "C_M", "C_LN"),
@@ -147,6 +150,17 @@ class CoefficientTable:
                                    [query[v] for v in self.variables], self.method, xp)
 
 
+def _altitude(ctx, tables):
+    """The context's geodetic altitude [m]; a clear error where the caller knows none."""
+    alt = getattr(ctx, "alt", None)
+    if alt is None:
+        src = next(t.source for t in tables if "alt" in t.variables) or "a table"
+        raise ValueError(f"{src}: the deck has an altitude breakpoint ('alt') but the aero "
+                         "context carries no altitude (AeroContext.alt is None); call it "
+                         "through the propagator, or pass AeroContext(..., alt=h_m)")
+    return alt
+
+
 def _safe_unit2(a, b):
     """``(a, b)/|(a, b)|``, and ``(0, 1)`` at the origin, with finite derivatives there."""
     r2 = a * a + b * b
@@ -212,6 +226,8 @@ class TableAero(Aero):
                  "Re": fc.Re}
         if any("phi" in t.variables for t in self.tables):
             query["phi"] = safe_atan2(vV, wV)
+        if any("alt" in t.variables for t in self.tables):
+            query["alt"] = _altitude(ctx, self.tables)
         body_rates = {"p_hat": fc.p_hat, "q_hat": fc.q_hat, "r_hat": fc.r_hat,
                       "alpha": fc.alpha, "beta": fc.beta}
         ab_rates = dict(body_rates, q_hat=fc.q_hat * c_phi - fc.r_hat * s_phi,

@@ -270,7 +270,7 @@ def _run(model, dt, coupling, carry0, forced_next, *, n_hist):
         res = jax.lax.cond(
             done, lambda: AeroResult(jnp.zeros(6), jnp.asarray(STATUS_OK, jnp.int32)),
             lambda: model.aero(ad.fc, AeroContext(t=t, step=n, dt=dt, pose=ctx_pose,
-                                                  v_air_B=ad.v_air_B)))
+                                                  v_air_B=ad.v_air_B, alt=ad.alt)))
         # -- the jets' own load, held over the step
         if jets is None:
             extra = (zero3, zero3)

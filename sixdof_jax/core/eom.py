@@ -46,7 +46,7 @@ def aero_coefficients(model, x: State, t, step, dt,
     ref = frame_reference(model.aero)  # anywhere in the tree (a Callback inside Sum)
     if ref is not None:  # a CFD oracle: send the grid pose too (frame chain, eqs. 11-24)
         pose = cfd_pose(model.planet, x, t, ref)
-    ctx = AeroContext(t=t, step=step, dt=dt, pose=pose, v_air_B=ad.v_air_B)
+    ctx = AeroContext(t=t, step=step, dt=dt, pose=pose, v_air_B=ad.v_air_B, alt=ad.alt)
     res = model.aero(ad.fc, ctx)
     # computed once: without the barrier XLA fuses the coefficients (an angle-based model's
     # trigonometry included) into each of their consumers, the force, the moment and the

@@ -35,9 +35,10 @@ BREAKPOINTS = {
     "beta_deg": ("beta", DEG), "beta_rad": ("beta", 1.0),
     "alpha_t_deg": ("alpha_t", DEG), "alpha_t_rad": ("alpha_t", 1.0),
     "phi_deg": ("phi", DEG), "phi_rad": ("phi", 1.0),
+    "alt_m": ("alt", 1.0), "alt_km": ("alt", 1000.0), "alt_ft": ("alt", 0.3048),
 }
-#: names that look like breakpoints but are not in the flight condition an aero model sees
-_REFUSED = {"alt_m", "alt_ft", "alt_km", "h_m", "h_ft", "altitude", "altitude_m"}
+#: names that look like altitude breakpoints but are not spelled as the reader's
+_REFUSED = {"h_m", "h_ft", "h_km", "altitude", "altitude_m", "alt"}
 #: damping-derivative aliases -> SLOT_rate
 _ALIASES = {"C_lp": "C_LL_p", "C_lr": "C_LL_r", "C_mq": "C_M_q", "C_nr": "C_LN_r",
             "C_np": "C_LN_p"}
@@ -82,8 +83,8 @@ def _read_deck(path, label, axes, method):
         nb += 1
     for j, name in enumerate(hdr):
         if name in _REFUSED:
-            raise CaseError(f"{label}: column {name!r}: altitude is not in the flight "
-                            f"condition an aero model sees; tabulate in 'mach' and 'Re'")
+            raise CaseError(f"{label}: column {name!r}: an altitude breakpoint is named "
+                            f"alt_m, alt_km or alt_ft (geodetic altitude)")
         if j >= nb and name in BREAKPOINTS:
             raise CaseError(f"{label}: column {name!r}: a breakpoint column after the "
                             f"coefficient column {hdr[nb]!r}; breakpoint columns come first")

@@ -14,7 +14,8 @@ element (the root, or inside ``<fdm_config>``), its ``<axis>`` elements and in e
   ``aero/alpha-rad`` or ``aero/beta-rad``: a derivative times α or β;
 * ``<value>`` constants (multiplied in), and at most one ``<table>`` of 1 to 3 independent
   variables among ``velocities/mach``, ``aero/alpha-rad``, ``aero/alpha-deg``,
-  ``aero/beta-rad``, ``aero/beta-deg``, ``aero/Re`` (rows, columns, ``breakPoint`` tables).
+  ``aero/beta-rad``, ``aero/beta-deg``, ``aero/Re``, ``position/h-sl-meters``,
+  ``position/h-sl-ft`` (altitude, read as geodetic) (rows, columns, ``breakPoint`` tables).
 
 Axes: ``DRAG SIDE LIFT`` (wind axes; drag and lift positive against x_W and z_W),
 ``AXIAL SIDE NORMAL`` or ``X Y Z`` (body; X and Z are forward and down, so C_A = −X,
@@ -47,7 +48,8 @@ __all__ = ["read_jsbsim", "TABLE_VARIABLES"]
 TABLE_VARIABLES = {"velocities/mach": ("mach", 1.0), "aero/alpha-rad": ("alpha", 1.0),
                    "aero/alpha-deg": ("alpha", math.pi / 180.0),
                    "aero/beta-rad": ("beta", 1.0), "aero/beta-deg": ("beta", math.pi / 180.0),
-                   "aero/Re": ("Re", 1.0)}
+                   "aero/Re": ("Re", 1.0), "position/h-sl-meters": ("alt", 1.0),
+                   "position/h-sl-ft": ("alt", 0.3048)}
 _RATE = {"velocities/p-aero-rad_sec": ("p_hat", "aero/bi2vel"),
          "velocities/p-rad_sec": ("p_hat", "aero/bi2vel"),
          "velocities/r-aero-rad_sec": ("r_hat", "aero/bi2vel"),

@@ -156,7 +156,7 @@ def test_outside_the_table_is_counted_or_an_error():
 def test_create_refuses_bad_tables():
     b = [np.array([0.0, 1.0])]
     with pytest.raises(ValueError, match="not one of"):
-        CoefficientTable.create(b, np.zeros((2, 1)), ["alt"], ["C_A"])
+        CoefficientTable.create(b, np.zeros((2, 1)), ["altitude"], ["C_A"])
     with pytest.raises(ValueError, match="SLOT"):
         CoefficientTable.create(b, np.zeros((2, 1)), ["mach"], ["C_D"])  # not a body slot
     with pytest.raises(ValueError, match="SLOT"):

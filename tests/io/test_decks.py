@@ -101,7 +101,7 @@ BAD = {  # file text -> what the one-line error must say (row = the file's line 
     "unknown_column": ("mach,C_AA\n0.5,1\n1.5,1\n",
                        r"column 'C_AA': not a breakpoint or a body-axes coefficient \(did "
                        r"you mean 'C_A'\?\)"),
-    "altitude": ("alt_m,C_A\n0,1\n1000,1\n", r"column 'alt_m': altitude is not in the flight"),
+    "altitude": ("h_m,C_A\n0,1\n1000,1\n", r"column 'h_m': an altitude breakpoint is named"),
     "late_breakpoint": ("mach,C_A,beta_deg\n0.5,1,0\n",
                         r"column 'beta_deg': a breakpoint column after"),
     "no_coefficients": ("mach,alpha_deg\n0.5,0\n", r"no coefficient columns"),
