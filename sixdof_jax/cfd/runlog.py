@@ -76,6 +76,11 @@ class CoupledResult(NamedTuple):
     replay_max_diff: float | None  #: max |replayed - logged| over the replayed state leaves
     n_replayed: int  #: steps replayed against the log on resume
     server_report: str | None = None  #: the coordinator's word on a dead server (last log lines)
+    #: the coupled driver's per-request record (``t valid forced p0 PR TR T_nd F_jet_B
+    #: M_jet_B`` as numpy arrays, the fields of a CoupledTrajectory that jets.csv and
+    #: cfd_pose.csv read) when this call computed every request (not after a resume from a
+    #: checkpoint past step 0); None otherwise
+    coupled: object = None
 
     @property
     def message(self) -> str:
@@ -357,15 +362,18 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
     replay_diff, n_replayed, ck_error = None, 0, None
     oracle.step_offset = 0  # the driver sends the global request index itself
     k = int(carry.n)
+    pieces = []  # each chunk's valid requests (jets and poses: the CLI's jets.csv)
     while k < n_total and not bool(carry.done):
         n = min(chunk_steps, n_total - k)
         clear_oracle_errors(model)
         tr, carry = _cd.advance(model, carry, dt=dt, n_steps=n, coupling=cp, x0=x0,
                                 history=history)
         tr, carry = jax.device_get((tr, carry))
+        nv = int(np.sum(tr.valid))
+        pieces.append({f: np.asarray(getattr(tr, f))[:nv] for f in _PER_REQUEST})
         diags = getattr(oracle, "diagnostics", {})
         lines = []
-        for i in range(int(np.sum(tr.valid))):
+        for i in range(nv):
             xi, step = jax.tree.map(lambda a: a[i], tr.x), k + i
             if step <= n_logged:  # replayed: compare with the log instead of writing it again
                 ref = logged[step]
@@ -408,6 +416,16 @@ def _driver(model, oracle, x0, run_dir, *, dt, n_steps, chunk_steps, checkpoint_
                       t_event=t_end, t_end=t_end, x_end=carry.x, n_steps=jnp.int32(carry.n),
                       n_out_of_range=jnp.int32(int(np.sum(np.asarray(st) == 1))),
                       x_event=carry.x)
+    whole = None
+    if pieces and not resumed_from:
+        from types import SimpleNamespace
+
+        whole = SimpleNamespace(**{f: np.concatenate([p[f] for p in pieces])
+                                   for f in _PER_REQUEST})
     return CoupledResult(trajectory=traj, event=EVENTS[status], errors=errors,
                          resumed_from=resumed_from, replay_max_diff=replay_diff,
-                         n_replayed=n_replayed, server_report=report)
+                         n_replayed=n_replayed, server_report=report, coupled=whole)
+
+
+#: the per-request fields of a CoupledTrajectory kept for the coupled outputs
+_PER_REQUEST = ("t", "valid", "forced", "p0", "PR", "TR", "T_nd", "F_jet_B", "M_jet_B")

@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
     c.add_argument("--resume", type=Path, metavar="DIR",
                    help="resume the coupled run logged in DIR (default log: OUT/coupled)")
     c.add_argument("--cfd-pose", action="store_true",
-                   help="a coupled case run in process: also write cfd_pose.csv, the pose "
+                   help="a coupled case (in process or served): also write cfd_pose.csv, the pose "
                         "sent to the flow solver per substep (docs/outputs.md)")
 
 
@@ -70,6 +70,7 @@ def main(args) -> int:
         if isinstance(res, int):
             return res
         traj, errors = res.trajectory, res.errors
+        coupled_tr = res.coupled if case.is_coupled else None  # jets.csv, cfd_pose.csv
     else:
         # the outputs table compiles in a thread while the trajectory is computed (a cold
         # cache: started once the propagator is lowered, its tracing and compile hide under
@@ -138,9 +139,12 @@ def _coupled_files(case, coupled_tr, args) -> list:
     from sixdof_jax.io import coupled_outputs, outputs
 
     if coupled_tr is None:
-        if getattr(args, "cfd_pose", False):
-            _err("--cfd-pose: only a coupled case ([coupling]/[startup]) run in process "
-                 "sends CFD poses; cfd_pose.csv not written")
+        if case.is_coupled:  # served, resumed past step 0: the earlier requests are not here
+            _err("a resumed coupled run: jets.csv and cfd_pose.csv not written (they need "
+                 "every request; the steps are in the run's log)")
+        elif getattr(args, "cfd_pose", False):
+            _err("--cfd-pose: only a coupled case ([coupling]/[startup]) sends CFD poses; "
+                 "cfd_pose.csv not written")
         return []
     out = []
     jets = None if case.coupling is None else case.coupling.jets
