@@ -223,7 +223,7 @@ def case_history(case, model=None):
         else:
             own = case.model
             aero = own.aero.inner if isinstance(own.aero, JetInteraction) else own.aero
-            fc = air_data(own, case.x0, case.t0, own.rates).fc
-            C0 = aero(fc, AeroContext(t=case.t0, step=0, dt=case.dt)).C
+            ad = air_data(own, case.x0, case.t0, own.rates)
+            C0 = aero(ad.fc, AeroContext(t=case.t0, step=0, dt=case.dt, alt=ad.alt)).C
     return history(model, case.x0, case.t0, dt=case.dt, n_hist=spec.n_hist, C0=C0,
                    tau_s=spec.tau_s, n_sub=spec.n_sub)

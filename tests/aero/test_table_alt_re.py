@@ -160,3 +160,27 @@ def test_jsbsim_table_in_altitude_feet(tmp_path):
     C = TableAero(tables=tuple(tabs))(fc, AeroContext(t=0.0, step=0, dt=1e-3, alt=1000.0)).C
     ref = np.interp(1000.0 / 0.3048, [0.0, 2000.0, 5000.0], [0.30, 0.28, 0.25])
     np.testing.assert_allclose(float(C[0]), ref, rtol=1e-13)
+
+
+def test_coupled_startup_derivatives_read_an_altitude_deck_at_the_start():
+    """A coupled case's startup history with C0 from the case's own aero (``C0 = "surrogate"``)
+    on an altitude deck: the history equals the one built from the deck's value at the start's
+    Mach and altitude, interpolated here by scipy."""
+    from sixdof_jax.cfd.startup import history
+    from sixdof_jax.io.coupling import case_history
+
+    case = load_case("anf_rcs_pulse")
+    M, h = np.array([1.0, 3.0]), np.array([-100.0, 100.0])
+    vals = np.array([[[0.30, 0.01], [0.32, 0.02]], [[0.40, 0.03], [0.44, 0.05]]])
+    tab = CoefficientTable.create([M, h], vals, ["mach", "alt"], ["C_A", "C_N"])
+    case = case._replace(model=dataclasses.replace(case.model, aero=deck(tab)))
+    ad = air_data(case.model, case.x0, case.t0, case.model.rates)
+    q = [[float(ad.fc.mach), float(ad.alt)]]
+    C0 = np.zeros(6)
+    C0[0], C0[2] = (RegularGridInterpolator((M, h), vals[..., k])(q)[0] for k in (0, 1))
+    spec = case.startup
+    ref = history(case.model, case.x0, case.t0, dt=case.dt, n_hist=spec.n_hist,
+                  C0=jnp.asarray(C0), tau_s=spec.tau_s, n_sub=spec.n_sub)
+    got = case_history(case)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-13)
