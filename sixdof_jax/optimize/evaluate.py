@@ -22,6 +22,7 @@ import numpy as np
 
 from sixdof_jax._pytree import replace
 from sixdof_jax.core.integrate import propagate
+from sixdof_jax.optimize.crossing import crossing_state, parse_event
 from sixdof_jax.optimize.launch import launch_from_state, launch_state
 from sixdof_jax.optimize.problem import Problem, ProblemError, check, default_scale, parse_name
 from sixdof_jax.optimize.quantities import event_values, ks_max, origin_ecef, path_values
@@ -127,6 +128,12 @@ class Evaluator:
                 raise ProblemError(f"variable {v.name!r}: phase {k} does not end at a time "
                                    f"(phases ending at ('time', t_s): "
                                    f"{sorted(getattr(runner, 'times', {}))})")
+        crossings = [c.at for c in (*problem.constraints, problem.cost)
+                     if c is not None and c.fn is None and parse_event(c.at) is not None]
+        if runner is not None and crossings:
+            raise ProblemError(f"at = {crossings[0]!r}: a crossing event is for a single-phase "
+                               f"run (it steps the problem's model); end a phase there "
+                               f"instead: Phase(until=('altitude', h_m))")
         self.problem = problem
         case = problem.case
         self.model = case.model
@@ -246,9 +253,15 @@ class Evaluator:
                 # samples after the run ended repeat the last one (met when it is)
                 return jnp.where(tr.valid, g, g[jnp.sum(tr.valid) - 1])
             return jnp.atleast_1d(ks_max(g, tr.valid, spec.rho, s))
-        if "ev" not in events:
-            events["ev"] = event_values(model, tr.x_event, tr.t_event, origin)
-        return jnp.atleast_1d(events["ev"][spec.quantity])
+        if spec.at not in events:
+            if spec.at in ("impact", "final"):
+                x, t = tr.x_event, tr.t_event
+            else:
+                case = self.problem.case
+                x, t = crossing_state(model, tr, spec.at, scheme=case.scheme,
+                                      freeze=case.freeze)
+            events[spec.at] = event_values(model, x, t, origin)
+        return jnp.atleast_1d(events[spec.at][spec.quantity])
 
     def _values(self, z, args):
         model, x0, tr = self._run(z, args)

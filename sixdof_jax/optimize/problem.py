@@ -8,10 +8,11 @@
   :mod:`sixdof_jax.aero.schedule`), ``t_final_s`` (the final time) or ``phases.<k>.t_s``
   (the end time of phase ``k`` of a :class:`~sixdof_jax.optimize.phases.Phases` runner).
 * :class:`Constraint`: an event quantity (:mod:`sixdof_jax.optimize.quantities`) at
-  ``"impact"`` (the ground crossing) or ``"final"`` (how the run ended: impact or final
-  time), or a path quantity over the saved samples (``at="path"``, aggregated by KS or kept
-  per sample), as an equality (``eq``) or bounds (``lo``/``hi``); each with a scale (the
-  unit the solvers see) and a tolerance.
+  ``"impact"`` (the ground crossing), ``"final"`` (how the run ended: impact or final
+  time) or a crossing (``"alt:5000:down"``, ``"mach:1.0:up"``:
+  :mod:`sixdof_jax.optimize.crossing`), or a path quantity over the saved samples
+  (``at="path"``, aggregated by KS or kept per sample), as an equality (``eq``) or
+  bounds (``lo``/``hi``); each with a scale (the unit the solvers see) and a tolerance.
 * :class:`Cost`: an event or path quantity to minimize (``maximize=True`` for the other
   way), or ``None`` for pure targeting.
 
@@ -28,6 +29,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
+from sixdof_jax.optimize.crossing import parse_event
 from sixdof_jax.optimize.launch import LAUNCH_TERMS
 from sixdof_jax.optimize.quantities import EVENT_QUANTITIES, PATH_QUANTITIES
 
@@ -61,7 +63,8 @@ class Variable(NamedTuple):
 class Constraint(NamedTuple):
     """A constraint on a quantity: ``eq`` (equality) or ``lo``/``hi`` (bounds).
 
-    ``at``: ``"impact"``, ``"final"`` or ``"path"``. ``scale``: the quantity's unit for the
+    ``at``: ``"impact"``, ``"final"``, ``"path"`` or a crossing
+    ``"alt:<m>:<down|up>"``/``"mach:<M>:<down|up>"``. ``scale``: the quantity's unit for the
     solvers (default :func:`default_scale`); ``tol``: how far from the value or bound it may
     be and count as met (default ``1e-3 * scale``). Path constraints: ``aggregate="ks"``
     (one smooth upper bound of the maximum, ``rho`` its sharpness: overestimate at most
@@ -253,7 +256,10 @@ def check(problem: Problem, *, method: str = "lm") -> None:
 
 def _check_quantity(q, at, fn, what) -> None:
     if at not in EVENTS:
-        raise ProblemError(f"{what}: at = {at!r} is not one of {EVENTS}")
+        try:
+            parse_event(at)
+        except ValueError as e:
+            raise ProblemError(f"{what}: {e}") from None
     if fn is not None:
         if not callable(fn):
             raise ProblemError(f"{what}: fn must be callable (model, traj) -> scalar")
