@@ -15,6 +15,12 @@ at its own ``until`` event:
   crossing's length from the last accepted state (fourth order in every component);
 * ``None`` (the last phase): the case's own end, its ground stop and final time.
 
+A phase's ``relative`` paths name knot-time leaves of control schedules
+(:class:`~sixdof_jax.aero.schedule.Schedule` ``t_s``, e.g. ``aero.terms.1.schedule.t_s``)
+given in **event-relative time**, the time since the phase started: they are shifted by the
+phase's start time (``t_k + t_start``), a traced value, so the derivatives include the
+start event's own sensitivity.
+
 The event's time and state are differentiable (the crossing time by the implicit function
 theorem on the Hermite root, which ``jax`` differentiates through its Newton iterations),
 so the derivatives of everything after a boundary include the boundary's own sensitivity;
@@ -34,6 +40,7 @@ import jax.numpy as jnp
 from sixdof_jax._pytree import replace
 from sixdof_jax.core.integrate import Trajectory, propagate
 from sixdof_jax.core.rk4 import rk4_step
+from sixdof_jax.optimize.evaluate import get_leaf
 
 __all__ = ["Phase", "Phases", "UNTIL"]
 
@@ -47,6 +54,9 @@ class Phase(NamedTuple):
     until: tuple | None = None
     n_steps: int | None = None  #: steps of this phase (default: the case's n_steps)
     name: str = ""
+    #: dotted paths of knot-time leaves (``aero.terms.1.schedule.t_s``) given in time since
+    #: this phase's start: shifted by the start time (traced, so differentiable through it)
+    relative: tuple = ()
 
 
 class Phases:
@@ -67,6 +77,12 @@ class Phases:
             if ph.until is not None and (len(ph.until) != 2 or ph.until[0] not in UNTIL):
                 raise ValueError(f"phase {k}: until = {ph.until!r}; accepted: ('time', t_s), "
                                  f"('altitude', h_m) or None (the last phase)")
+            if isinstance(ph.relative, str) or not all(isinstance(r, str)
+                                                        for r in ph.relative):
+                raise ValueError(f"phase {k}: relative must be a tuple of dotted paths of "
+                                 f"knot times, e.g. ('aero.terms.1.schedule.t_s',)")
+            for r in ph.relative:
+                get_leaf(case.model if not ph.changes else _changed(case.model, ph), r)
             if ph.n_steps is not None and not (isinstance(ph.n_steps, int) and ph.n_steps > 0):
                 raise ValueError(f"phase {k}: n_steps must be a positive int")
         self.times = {k: ph.until[1] for k, ph in enumerate(self.phases)
@@ -91,6 +107,10 @@ class Phases:
             m = model
             for path, v in ph.changes.items():
                 m = replace(m, path, v(m) if callable(v) else v)
+            for path in ph.relative:
+                # event-relative time: a schedule in tau = t - t_start is the schedule with
+                # knots t_k + t_start
+                m = replace(m, path, jnp.asarray(get_leaf(m, path), float) + t)
             n = ph.n_steps or case.n_steps
             n = -(-n // case.save_every) * case.save_every
             if ph.until is None:
@@ -111,6 +131,12 @@ class Phases:
                 x = rk4_step(m, tr.x_end, tr.t_end, tr.t_event - tr.t_end, scheme=case.scheme,
                              step=tr.n_steps, freeze=case.freeze)[0]
         return _concat(parts)
+
+
+def _changed(model, ph):
+    for path, v in ph.changes.items():
+        model = replace(model, path, v(model) if callable(v) else v)
+    return model
 
 
 def _concat(parts) -> Trajectory:
