@@ -15,7 +15,8 @@ above). Its state is found in three stages:
    gradient stopped;
 3. the derivative: one more Newton step with the slope ``dg/dtau`` held constant,
    ``tau = tau* - (g(X(tau*)) - level) / sg(dg/dtau)``, whose derivative in the variables
-   is ``-g_theta / g_tau``: the implicit-function theorem at the root, exactly.
+   is ``-g_theta / g_tau``: the implicit-function theorem at the root, exactly; the state
+   moves with it to first order, ``X + sg(dX/dtau) dtau`` (one traced RK4 step in all).
 
 The event quantities (:func:`sixdof_jax.optimize.quantities.event_values`) are then those of
 ``X(tau)`` at ``t_k + tau``. ``tests/optimize/test_crossing.py`` checks them against
@@ -104,10 +105,15 @@ def crossing_state(model, tr, at, *, scheme="frozen", freeze="coefficients"):
         return jnp.clip(tau - step, 0.0, h0)
 
     tau = jax.lax.fori_loop(0, _NEWTON, newton, tau)
-    tau = jnp.where(found, tau, 0.0)
-    _, slope = jax.jvp(f, (tau,), (jnp.ones_like(tau),))
-    v, _ = value(model, xk, tk, tau)
+    tau = sg(jnp.where(found, tau, 0.0))
+    # one traced step at the root: the value (with its derivatives in the variables) and
+    # its rate in tau (held constant); the state is moved to first order by the Newton
+    # correction (a round-off-sized shift: the value is the root's, the derivative the
+    # implicit-function theorem's, dy/dθ + ẏ dτ/dθ)
+    step = lambda tau: value(model, xk, tk, tau)  # noqa: E731
+    (v, y), (slope, ydot) = jax.jvp(step, (tau,), (jnp.ones_like(tau),))
+    slope, ydot = sg(slope), jax.tree.map(sg, ydot)
     ok = found & (slope != 0.0)
-    tau = tau - jnp.where(ok, v / jnp.where(ok, slope, 1.0), 0.0)
-    _, y = value(model, xk, tk, tau)
-    return y, tk + tau
+    dtau = -jnp.where(ok, v / jnp.where(ok, slope, 1.0), 0.0)
+    y = jax.tree.map(lambda a, b: a + b * dtau, y, ydot)
+    return y, tk + tau + dtau
