@@ -46,7 +46,7 @@ FACADE = "sixdof_jax"
 #: (layer, module prefixes), bottom first: a module's layer is that of its longest prefix
 LAYERS = (
     ("L0 bottom", ("sixdof_jax._pytree", "sixdof_jax._checks", "sixdof_jax._config",
-                   "sixdof_jax._fingerprint", "sixdof_jax._durable",
+                   "sixdof_jax._fingerprint", "sixdof_jax._durable", "sixdof_jax._keptfile",
                    "sixdof_jax.config", "sixdof_jax.core.rotations", "sixdof_jax.core.state")),
     ("L1 env", ("sixdof_jax.env",)),
     ("L2 aero", ("sixdof_jax.aero",)),

@@ -26,11 +26,9 @@ holding a host callback does not: it runs as usual).
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import os
-import threading
 from pathlib import Path
 from typing import Any, Callable
 
@@ -38,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sixdof_jax import _keptfile
 from sixdof_jax._checks import all_concrete
 
 __all__ = ["enable", "directory", "call", "MAGIC", "SUFFIX"]
@@ -57,12 +56,7 @@ _NOT_KEPT: set[str] = set()
 def enable(directory: Path | None) -> Path | None:
     """Keep programs in ``directory`` (``None``: off, the default); off too when the directory
     cannot be made. Returns the directory in use."""
-    if directory is not None:
-        try:
-            Path(directory).mkdir(parents=True, exist_ok=True)
-        except OSError:
-            directory = None
-    _STATE["dir"] = None if directory is None else Path(directory)
+    _STATE["dir"] = _keptfile.usable_directory(directory)
     return _STATE["dir"]
 
 
@@ -71,15 +65,7 @@ def directory() -> Path | None:
     return _STATE["dir"]
 
 
-@functools.lru_cache(maxsize=1)
-def _source_digest() -> str:
-    h = hashlib.sha256()
-    for pkg in ("sixdof_jax", "oracles"):
-        root = Path(__import__(pkg).__file__).resolve().parent
-        for p in sorted(root.rglob("*.py")):
-            h.update(str(p.relative_to(root)).encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
+_source_digest = _keptfile.source_digest
 
 
 def static_text(v: Any) -> str:
@@ -260,32 +246,21 @@ def write(path: Path, key: str, exp) -> bool:
         types = _node_types(exp.out_tree, _node_types(exp.in_tree, {}))
         if any(not f"{t.__module__}.".startswith(_PACKAGES) for t in types):
             return False  # a type a reader would not import: not kept
-        header = json.dumps({"key": key, "types": [_register(t) for t in types]}).encode()
-        body = len(header).to_bytes(4, "little") + header + bytes(exp.serialize())
-        tmp = path.with_suffix(f".tmp{os.getpid()}.{threading.get_ident()}")
-        tmp.write_bytes(MAGIC + hashlib.sha256(body).digest() + body)
-        os.replace(tmp, path)
-        return True
-    except Exception:  # noqa: BLE001 - a full disk, a read-only cache: the run goes on
+        header = {"key": key, "types": [_register(t) for t in types]}
+        payload = bytes(exp.serialize())
+    except Exception:  # noqa: BLE001 - a program that does not serialize is not kept
         return False
+    return _keptfile.write(path, MAGIC, header, payload)
 
 
 def read(path: Path, key: str):
     """The program kept at ``path``, or ``None`` (a miss): no file, another format, a digest
     that does not match (a truncated or corrupt file) or another key."""
+    got = _keptfile.read(path, MAGIC)
+    if got is None:
+        return None
+    header, payload = got
     try:
-        data = path.read_bytes()
-    except OSError:
-        return None
-    n = len(MAGIC)
-    if data[:n] != MAGIC or len(data) < n + 36:
-        return None
-    digest, body = data[n:n + 32], data[n + 32:]
-    if hashlib.sha256(body).digest() != digest:
-        return None
-    try:
-        m = int.from_bytes(body[:4], "little")
-        header = json.loads(body[4:4 + m].decode())
         if set(header) != {"key", "types"} or header["key"] != key:
             return None
         for name in header["types"]:
@@ -293,13 +268,9 @@ def read(path: Path, key: str):
             if typ is None:
                 return None
             _register(typ)
-        return jax.export.deserialize(bytearray(body[4 + m:]))
+        return jax.export.deserialize(bytearray(payload))
     except Exception:  # noqa: BLE001 - anything else that does not load is a miss
         return None
 
 
-def _discard(path: Path) -> None:
-    try:
-        path.unlink(missing_ok=True)
-    except OSError:
-        pass
+_discard = _keptfile.discard

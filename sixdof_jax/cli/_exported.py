@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import json
 import os
 import platform
 import secrets
@@ -52,7 +51,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sixdof_jax import _config
+from sixdof_jax import _config, _keptfile
 from sixdof_jax._checks import all_concrete
 
 __all__ = ["enable", "call", "prepare", "settle", "directory", "SCALAR_PROGRAM_OPTIONS",
@@ -76,12 +75,7 @@ def enable(directory: Path | None) -> Path | None:
     ``SIXDOF_JAX_EXPORTED=off`` or the directory cannot be made)."""
     if not _config.exported_enabled():
         directory = None
-    if directory is not None:
-        try:
-            Path(directory).mkdir(parents=True, exist_ok=True)
-        except OSError:
-            directory = None
-    _STATE["dir"] = None if directory is None else Path(directory)
+    _STATE["dir"] = _keptfile.usable_directory(directory)
     return _STATE["dir"]
 
 
@@ -90,15 +84,7 @@ def directory() -> Path | None:
     return _STATE["dir"]
 
 
-@functools.lru_cache(maxsize=1)
-def _source_digest() -> str:
-    h = hashlib.sha256()
-    for pkg in ("sixdof_jax", "oracles"):
-        root = Path(__import__(pkg).__file__).resolve().parent
-        for p in sorted(root.rglob("*.py")):
-            h.update(str(p.relative_to(root)).encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
+_source_digest = _keptfile.source_digest
 
 
 @functools.lru_cache(maxsize=1)
@@ -255,11 +241,7 @@ def _keyed(name, args, static, out_tree, compiler_options, *, values_only):
     return leaves, in_tree, key, _STATE["dir"] / f"{name}-{key}{SUFFIX}", compiler_options
 
 
-def _discard(path: Path) -> None:
-    try:
-        path.unlink(missing_ok=True)
-    except OSError:
-        pass
+_discard = _keptfile.discard
 
 
 def _device():
@@ -348,39 +330,24 @@ def write(path: Path, key: str, n_in: int, n_out: int, exe) -> bool:
     """Write ``exe`` to ``path`` (atomically: a reader sees the old file or the new one).
     Returns whether it was written (an unwritable directory is not an error)."""
     try:
-        header = json.dumps({"key": key, "n_in": n_in, "n_out": n_out}).encode()
-        body = len(header).to_bytes(4, "little") + header + _serialize(exe)
-        tmp = path.with_suffix(f".tmp{os.getpid()}.{threading.get_ident()}")
-        tmp.write_bytes(MAGIC + hashlib.sha256(body).digest() + body)
-        os.replace(tmp, path)
-        return True
-    except Exception:  # noqa: BLE001 - a full disk, a read-only cache: the run goes on
+        payload = _serialize(exe)
+    except Exception:  # noqa: BLE001 - an executable that does not serialize is not kept
         return False
+    return _keptfile.write(path, MAGIC, {"key": key, "n_in": n_in, "n_out": n_out}, payload)
 
 
 def read(path: Path, key: str, n_in: int, n_out: int, device):
     """The executable kept at ``path`` loaded onto ``device``, or ``None`` (a miss) when there
     is no file or it is not one this call may run: another format, a digest that does not
     match (a truncated or corrupt file), another key or numbers of inputs and outputs."""
-    try:
-        data = path.read_bytes()
-    except OSError:
-        return None
-    n = len(MAGIC)
-    if data[:n] != MAGIC or len(data) < n + 36:
-        return None
-    digest, body = data[n:n + 32], data[n + 32:]
-    if hashlib.sha256(body).digest() != digest:
+    got = _keptfile.read(path, MAGIC)
+    if got is None or got[0] != {"key": key, "n_in": n_in, "n_out": n_out}:
         return None
     try:
-        m = int.from_bytes(body[:4], "little")
-        header = json.loads(body[4:4 + m].decode())
-        if header != {"key": key, "n_in": n_in, "n_out": n_out}:
-            return None
         from jax._src.lib import xla_client
 
         return device.client.deserialize_executable(
-            bytes(body[4 + m:]), xla_client.DeviceList((device,)), None)
+            bytes(got[1]), xla_client.DeviceList((device,)), None)
     except Exception:  # noqa: BLE001 - anything else that does not load is a miss
         return None
 
