@@ -1,12 +1,16 @@
 """Process-wide settings a program may choose before JAX starts: nothing here runs on import.
 
-``import sixdof_jax`` changes neither ``os.environ`` nor JAX's configuration. Two settings
+``import sixdof_jax`` changes neither ``os.environ`` nor JAX's configuration. Three settings
 matter to this package, and the program that runs it chooses them:
 
 * **Double precision** (required). Positions in ECI need float64: call
   ``jax.config.update("jax_enable_x64", True)`` (or set ``JAX_ENABLE_X64=1``) before creating
   arrays. The entry points raise a :class:`RuntimeError` saying so when it is off
   (:func:`require_x64`).
+* **JAX's persistent compilation cache** (optional, speed only): :func:`use_compilation_cache`
+  points it at a directory (the command line's ``SIXDOF_JAX_CACHE`` by default) and caches
+  every program, however quick its compile; the ``sixdof`` commands and
+  ``mc.run(compilation_cache=...)`` call it.
 * **XLA:CPU's small-loop threshold** (optional, speed only). XLA:CPU runs a compiled program as
   a sequence of kernels, one per fusion, and pays a dispatch cost for each; a single
   trajectory's RK4 step is scalar arithmetic split over a hundred-odd small fusions. A
@@ -31,14 +35,15 @@ from __future__ import annotations
 
 import os
 from collections.abc import MutableMapping
+from pathlib import Path
 
 import numpy as np
 
-from sixdof_jax._config import (DEFAULT_SMALL_LOOP_BYTES, MAX_SMALL_LOOP_BYTES, require_x64,
-                                small_loop_bytes)
+from sixdof_jax._config import (DEFAULT_SMALL_LOOP_BYTES, MAX_SMALL_LOOP_BYTES, cache_dir,
+                                require_x64, small_loop_bytes)
 
 __all__ = ["SMALL_LOOP_OPTION", "DEFAULT_SMALL_LOOP_BYTES", "small_loops", "threshold_flag",
-           "backend_started", "require_x64"]
+           "backend_started", "require_x64", "use_compilation_cache"]
 
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 _EXTRA = "--xla_backend_extra_options="
@@ -103,3 +108,31 @@ def small_loops(nbytes: int | None = None, *,
             f"'{_EXTRA}{SMALL_LOOP_OPTION}={nbytes}' before starting Python.")
     environ["XLA_FLAGS"] = threshold_flag(flags, nbytes)
     return True
+
+
+def use_compilation_cache(directory=None) -> Path | None:
+    """Point JAX's persistent compilation cache at ``directory`` (``None``: the command
+    line's, ``SIXDOF_JAX_CACHE``), caching every program however quick its compile.
+
+    Returns:
+        The directory in use, or ``None`` when ``SIXDOF_JAX_CACHE`` says off (with
+        ``directory`` None) or it cannot be created (the run goes on uncached).
+    """
+    import jax
+
+    d = cache_dir(True) if directory is None else Path(directory).expanduser()
+    if d is None:
+        return None
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    if jax.config.jax_compilation_cache_dir != str(d):
+        # JAX reads the directory once, at its first compile: start its cache afresh
+        from jax.experimental.compilation_cache import compilation_cache
+
+        jax.config.update("jax_compilation_cache_dir", str(d))
+        compilation_cache.reset_cache()
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return d

@@ -20,10 +20,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import jax
-
-from sixdof_jax import _config
 from sixdof_jax.cli import _exported
+from sixdof_jax.config import use_compilation_cache
 
 __all__ = ["enable_compilation_cache"]
 
@@ -42,15 +40,9 @@ def enable_compilation_cache(enabled: bool = True) -> Path | None:
         The directory in use, or ``None`` when off or when it cannot be created (then the
         run goes on uncached).
     """
-    d = _config.cache_dir(enabled)
-    if d is None:
+    if not enabled:
         return None
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return None
-    jax.config.update("jax_compilation_cache_dir", str(d))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    _exported.enable(d / "exported")
+    d = use_compilation_cache()  # the directory of SIXDOF_JAX_CACHE, or None (off)
+    if d is not None:
+        _exported.enable(d / "exported")
     return d

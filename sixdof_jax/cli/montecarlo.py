@@ -95,7 +95,7 @@ def main(args) -> int:
     if not args.no_cache:
         from sixdof_jax import _config
         from sixdof_jax.batch import kept
-        from sixdof_jax.montecarlo.cache import use_compilation_cache
+        from sixdof_jax.config import use_compilation_cache
 
         d = use_compilation_cache()
         if d is not None and _config.exported_enabled():

@@ -11,13 +11,12 @@ dispersions, :mod:`sixdof_jax.batch.dispersions`), which knows nothing of it. Th
 :mod:`~sixdof_jax.montecarlo.manifest` (the manifest, its fingerprint, the chunk files),
 :mod:`~sixdof_jax.montecarlo.chunks` (one chunk), :mod:`~sixdof_jax.montecarlo.outcomes`
 (per-sample outcomes, the peaks carried in the step loop, statistics),
-:mod:`~sixdof_jax.montecarlo.cache` (the persistent compilation cache),
 :mod:`~sixdof_jax.montecarlo.plots` and :mod:`~sixdof_jax.montecarlo.dask_runner` (chunks on
 a Dask cluster). ``docs/montecarlo.md``
 describes the whole.
 """
 
-from sixdof_jax.montecarlo.cache import use_compilation_cache
+from sixdof_jax.config import use_compilation_cache
 from sixdof_jax.montecarlo.chunks import (MAX_CHUNK, TRAJECTORY, balanced, chunk_size,
                                           dispersions_from_json, input_columns, run_chunk,
                                           spec_json)

@@ -41,7 +41,7 @@ import numpy as np
 from sixdof_jax._durable import atomic_write
 from sixdof_jax.batch import dispersions as disp_mod
 from sixdof_jax.montecarlo import plots as mc_plots  # `plots` is run's flag
-from sixdof_jax.montecarlo.cache import use_compilation_cache
+from sixdof_jax.config import use_compilation_cache
 from sixdof_jax.montecarlo.chunks import balanced, check_save_every, chunk_size, run_chunk
 from sixdof_jax.montecarlo.dask_runner import run_chunks_dask
 from sixdof_jax.montecarlo.manifest import (MANIFEST_VERSION, ChunkUnreadable, check_resume,

@@ -30,7 +30,7 @@ _CHILD = textwrap.dedent("""
     import sixdof_jax as sj
     from sixdof_jax.batch import dispersions as D, kept
     from sixdof_jax.montecarlo import chunks
-    from sixdof_jax.montecarlo.cache import use_compilation_cache
+    from sixdof_jax.config import use_compilation_cache
 
     tmp, case = Path(sys.argv[1]), sj.load_case(sys.argv[2])
     assert len(jax.devices()) == 2
