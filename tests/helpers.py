@@ -149,3 +149,13 @@ def run_kill_plan(tmp_path, plan: dict):
           f"{res['cuts']}")
     assert res["kills"] >= 20 and len(res["cuts"]) >= 10
     return res, out.stderr
+
+
+def richardson(ev, z0, j, h):
+    """Central difference of an optimize ``Evaluator``'s values ``ev.f(z)[1]`` in variable
+    ``j`` at ``z0``, with one Richardson step (truncation O(h^4))."""
+    def d(step):
+        e = np.zeros_like(z0)
+        e[j] = step
+        return (ev.f(z0 + e)[1] - ev.f(z0 - e)[1]) / (2 * step)
+    return (4 * d(h / 2) - d(h)) / 3

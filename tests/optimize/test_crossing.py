@@ -19,6 +19,7 @@ from sixdof_jax.env.planet import R_EI
 from sixdof_jax.optimize import Constraint, Cost, Problem, ProblemError, Variable
 from sixdof_jax.optimize.evaluate import Evaluator
 from sixdof_jax.optimize.phases import Phase, Phases
+from tests.helpers import richardson
 
 #: (quantity, event, relative tolerance of the derivative): time and point to 1e-6; the
 #: flight-path angle to 3e-6 (the differences' round-off, as in test_derivatives.py)
@@ -46,14 +47,6 @@ def setup():
     return case, Evaluator(prob, method="slsqp")
 
 
-def _richardson(ev, z0, j, h):
-    def d(step):
-        e = np.zeros_like(z0)
-        e[j] = step
-        return (ev.f(z0 + e)[1] - ev.f(z0 - e)[1]) / (2 * step)
-    return (4 * d(h / 2) - d(h)) / 3
-
-
 @pytest.mark.slow
 def test_crossing_values_and_derivatives_equal_central_differences(setup):
     _, ev = setup
@@ -64,7 +57,7 @@ def test_crossing_values_and_derivatives_equal_central_differences(setup):
     assert abs(c[4] - 3000.0) < 1e-6 and abs(c[8] - 1.0) < 1e-10
     assert c[3] < 0.0 and c[0] > 30.0 and 0.0 < c[5] < c[0]
     for j in range(len(z0)):
-        fd = _richardson(ev, z0, j, 2e-3)[:n]
+        fd = richardson(ev, z0, j, 2e-3)[:n]
         for i, (q, at, rtol) in enumerate(CROSSING):
             if rtol is None:  # the level itself: its derivative is zero
                 assert abs(J[i, j]) < 1e-6 * max(1.0, abs(c[i])), (q, at, J[i, j])

@@ -3,13 +3,13 @@ Hermite root's sensitivity) through a three-phase sequence, across a time bounda
 altitude-crossing boundary, with respect to launch terms, a model leaf and a phase's end
 time (one compile for all of it)."""
 
-import numpy as np
 import pytest
 
 import sixdof_jax as sj
 from sixdof_jax.optimize import Constraint, Problem, Variable
 from sixdof_jax.optimize.evaluate import Evaluator
 from sixdof_jax.optimize.phases import Phase, Phases
+from tests.helpers import richardson
 
 #: (quantity, relative tolerance): the event time and point to 1e-6; the impact speed and
 #: angle to 3e-5, where the finite differences' own noise is (round-off of the inertial
@@ -25,15 +25,6 @@ def shell():
     # finite differences straddle; the derivatives of events and boundaries are the point
     case = sj.load_case("shell_155")
     return case._replace(model=case.model.replace({"aero.C_X0": 0.3, "aero.mach": None}))
-
-
-def _richardson(ev, z0, j, h):
-    """Central difference with one Richardson step (truncation O(h^4))."""
-    def d(step):
-        e = np.zeros_like(z0)
-        e[j] = step
-        return (ev.f(z0 + e)[1] - ev.f(z0 - e)[1]) / (2 * step)
-    return (4 * d(h / 2) - d(h)) / 3
 
 
 @pytest.mark.slow
@@ -54,7 +45,7 @@ def test_event_and_phase_boundary_derivatives_equal_central_differences(shell):
     _, c, _, J, (status, t_event) = ev.fj(z0)
     assert sj.Event.of(status) == sj.Event.GROUND_IMPACT and float(t_event) == c[0]
     for j in range(len(z0)):
-        fd = _richardson(ev, z0, j, 2e-3)
+        fd = richardson(ev, z0, j, 2e-3)
         for i, (q, rtol) in enumerate(QUANTITIES):
             assert abs(J[i, j] - fd[i]) <= rtol * abs(fd[i]), (q, ev.layout.names[j],
                                                                J[i, j], fd[i])
