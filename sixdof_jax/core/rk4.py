@@ -112,7 +112,9 @@ def _stage(model, y, t, dt, i, carry, *, scheme, step, hold_loads, extra_B):
     first = i == 0
     c_i = _RK4_C[i] if isinstance(i, int) else jnp.asarray(_RK4_C)[i]
     b_i = _RK4_B[i] if isinstance(i, int) else jnp.asarray(_RK4_B)[i]
-    ts = t + c_i * dt
+    # t itself at the first stage (t + 0·dt is the same number, but not the same expression:
+    # so XLA merges this stage's air data with a reduction's at the step's start)
+    ts = t if first is True else t + c_i * dt
     xs = unflat(y if first is True else y + c_i * dt * k)
     ad = air_data(model, xs, ts, model.rates)
 

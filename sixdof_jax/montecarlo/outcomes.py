@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax.core.events import GROUND_IMPACT, NONFINITE, ORACLE_FAILED
+from sixdof_jax.core.rotations import safe_atan2, safe_norm
 from sixdof_jax.core.state import R_IB
 from sixdof_jax.env.kinematics import euler_rel, v_rel_E
 from sixdof_jax.core.airdata import air_data
@@ -72,23 +73,46 @@ class Peaks:
     ``air_data``'s ``alpha_t`` and ``Q`` over the states a run with ``save_every`` equal to
     the reduction's interval saves (those still running, and the final one), which
     :func:`outcomes` otherwise takes from the saved samples. Use the one instance
-    :data:`PEAKS` (a compiled program is keyed by it)."""
+    :data:`PEAKS` (a compiled program is keyed by it).
+
+    The loop carries the pair ``(s, u) = (|v_air,B[1:]|, v_air,B[0])`` of the largest angle
+    so far, not the angle: ``α_t = atan2(s, u)`` with ``s >= 0`` lies in [0, π], where
+    ``α_t > α_t0`` exactly when ``s u0 − u s0 > 0`` (the sign of ``sin(α_t − α_t0)``). The one
+    ``atan2``, of the winning pair (:meth:`value`), is the number ``air_data`` gives for that
+    state; an ``atan2`` at every step was a fifth of a SIAD step's cost. The dynamic pressure
+    is the first RK4 stage's own (XLA merges the two)."""
 
     def init(self, model, x0, t0):
-        return (jnp.asarray(-jnp.inf), jnp.asarray(-jnp.inf))
+        z = jnp.asarray(0.0)
+        return (z, jnp.asarray(1.0), jnp.asarray(False), jnp.asarray(False),
+                jnp.asarray(-jnp.inf))
 
     def update(self, acc, model, x, t, valid):
-        fc = air_data(model, x, t, model.rates).fc
-        return (jnp.maximum(acc[0], jnp.where(valid, fc.alpha_t, -jnp.inf)),
-                jnp.maximum(acc[1], jnp.where(valid, fc.Q, -jnp.inf)))
+        ad = air_data(model, x, t, model.rates)
+        s, u = safe_norm(ad.v_air_B[1:]), ad.v_air_B[0]
+        ok = (s != 0.0) | (u != 0.0)  # still air: α_t = 0, as safe_atan2 has it, i.e. (0, 1)
+        s, u = jnp.where(ok, s, 0.0), jnp.where(ok, u, 1.0)
+        s0, u0, seen, nan, Q = acc
+        more = valid & (~seen | (s * u0 - u * s0 > 0.0))
+        return (jnp.where(more, s, s0), jnp.where(more, u, u0), seen | valid,
+                nan | (valid & jnp.isnan(s + u)),  # jnp.maximum would propagate a NaN
+                jnp.maximum(Q, jnp.where(valid, ad.fc.Q, -jnp.inf)))
+
+    @staticmethod
+    def value(acc):
+        """``(alpha_t, Q)``, the peaks, from the carried ``acc`` (-inf where nothing was
+        valid, NaN after a NaN angle)."""
+        s, u, seen, nan, Q = acc
+        a = jnp.where(seen, safe_atan2(s, u), -jnp.inf)
+        return jnp.where(nan, jnp.nan, a), Q
 
 
 PEAKS = Peaks()
 
 
 def _one(model, traj, t0, r_E0, R_V0E, peaks=None):
-    """Outcomes of one (unbatched) trajectory (``peaks``: ``(alpha_t, Q)`` carried in the
-    step loop, :class:`Peaks`, else taken from the saved samples)."""
+    """Outcomes of one (unbatched) trajectory (``peaks``: the accumulator :class:`Peaks`
+    carried in the step loop, else None: the peaks taken from the saved samples)."""
     planet = model.planet
     x = traj.x_event
     t = traj.t_event
@@ -104,7 +128,7 @@ def _one(model, traj, t0, r_E0, R_V0E, peaks=None):
         peak_a = jnp.max(jnp.where(valid, ad.alpha_t, -jnp.inf))
         peak_Q = jnp.max(jnp.where(valid, ad.Q, -jnp.inf))
     else:
-        peak_a, peak_Q = peaks
+        peak_a, peak_Q = Peaks.value(peaks)
     hit = traj.status == GROUND_IMPACT
     nan = jnp.nan
     row = dict(
@@ -137,8 +161,8 @@ def outcomes(model, traj, *, t0, x0_nominal, model_axes=None, peaks=None):
         t0: the start time [s].
         x0_nominal: the nominal initial state (unbatched): the origin of north/east.
         model_axes: ``vmap`` ``in_axes`` of ``model`` (``None``: shared).
-        peaks: ``(alpha_t, Q)``, each (B,): the peaks carried in the step loop
-            (:data:`PEAKS`); ``None``: taken from the saved samples.
+        peaks: the accumulator of :data:`PEAKS` carried in the step loop, batched (B,),
+            (:class:`Peaks`); ``None``: the peaks taken from the saved samples.
 
     Returns:
         ``{column: (B,) array}`` in :data:`OUTCOMES` order.
