@@ -95,8 +95,7 @@ def baseline(case, disp, n, seed, chunk):
     inputs = []
     for s in range(0, n, chunk):
         idx = np.minimum(np.arange(s, s + chunk), n - 1)
-        _, changes, xb = chunks._prepare(jax.numpy.asarray(idx), seed, case.model, case.x0,
-                                         case.t0, disp=tuple(disp), targets=targets)
+        _, changes, xb = chunks.dispersed(case, disp, seed, idx)
         inputs.append((sj.replace(case.model, changes), xb))
     axes = chunks._axes(case.model, targets)
 

@@ -31,6 +31,7 @@ The ``[dispersions]`` case-file table (``docs/montecarlo.md``) is read by
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import zlib
 from typing import Any
@@ -45,8 +46,8 @@ from sixdof_jax.env.kinematics import euler_rel, initial_state
 from sixdof_jax.env.planet import R_EI, R_VE, ecef_to_geodetic
 from sixdof_jax.io.reader import CaseError, Table, typename
 
-__all__ = ["Dispersion", "DISTRIBUTIONS", "INITIAL", "draw", "apply", "aero_defaults",
-           "parse_dispersions", "load_dispersions", "check_targets", "leaf"]
+__all__ = ["Dispersion", "DISTRIBUTIONS", "INITIAL", "draw", "random_bits", "from_bits",
+           "apply", "aero_defaults", "parse_dispersions", "load_dispersions", "check_targets", "leaf"]
 
 DISTRIBUTIONS = ("normal", "uniform", "truncnormal", "fixed")
 
@@ -149,20 +150,66 @@ class Dispersion:
                                      if getattr(self, k) is not None))
 
     def sample(self, key) -> jax.Array:
-        """One draw δ of this dispersion's offset (shape :attr:`shape`)."""
+        """One draw δ of this dispersion's offset (shape :attr:`shape`): ``jax.random``'s
+        ``normal``, ``uniform`` or ``truncated_normal`` draw under ``key``, as
+        :meth:`from_bits` of the key's 64-bit random bits."""
+        if self.dist == "fixed":
+            return self.from_bits(jnp.zeros(self.shape, jnp.uint64))
+        return self.from_bits(jax.random.bits(key, self.shape, jnp.uint64))
+
+    def from_bits(self, bits) -> jax.Array:
+        """The draws of this dispersion from their random bits: ``bits`` ``uint64`` of shape
+        ``lead + shape`` (``jax.random.bits(key, shape, uint64)`` of each key) -> δ of the
+        same shape. The arithmetic of ``jax.random`` (``jax/_src/random/core.py``:
+        ``_uniform``, ``_normal_real``, ``_truncated_normal``) on those bits, so the numbers
+        are its draws (``fixed`` takes only the bits' shape)."""
         shape, f = self.shape, lambda a: jnp.asarray(a, dtype=float)  # noqa: E731
         if self.dist == "fixed":
-            return jnp.broadcast_to(f(self.value), shape)
+            return jnp.broadcast_to(f(self.value), jnp.shape(bits))
         if self.dist == "uniform":
-            return jax.random.uniform(key, shape, minval=f(self.lo), maxval=f(self.hi))
+            return _uniform(bits, f(self.lo), f(self.hi), shape)
         mean, sigma = f(self.mean), f(self.sigma)
         if self.dist == "normal":
-            return mean + sigma * jax.random.normal(key, shape)
+            return mean + sigma * _normal(bits, shape)
         # truncnormal: a standard normal truncated to the bounds in sigma units
         safe = jnp.where(sigma > 0, sigma, 1.0)
-        z = jax.random.truncated_normal(key, (f(self.lo) - mean) / safe,
-                                        (f(self.hi) - mean) / safe, shape)
+        z = _truncated_normal(bits, (f(self.lo) - mean) / safe, (f(self.hi) - mean) / safe,
+                              shape)
         return mean + sigma * z
+
+
+# jax.random's own pieces, jitted where it jits them: called outside a program, a jitted
+# piece is fused (and rounded) as jax.random's is, op by op it would not be
+_SQRT2 = np.array(np.sqrt(2.0))
+_ONE_BITS = np.array(1.0).view(np.uint64)  # 1.0's bit pattern: exponent 0, mantissa 0
+
+
+@functools.partial(jax.jit, static_argnums=(3,))
+def _uniform(bits, lo, hi, shape):
+    """``jax.random.uniform``'s floats in [lo, hi) from 64 random bits each: 52 of them as
+    the mantissa of a number in [1, 2), less 1, scaled."""
+    lo = jnp.broadcast_to(jnp.asarray(lo, float), jnp.broadcast_shapes(jnp.shape(lo), shape))
+    hi = jnp.broadcast_to(jnp.asarray(hi, float), jnp.broadcast_shapes(jnp.shape(hi), shape))
+    fb = jax.lax.shift_right_logical(bits, jnp.asarray(np.uint64(12))) | jnp.asarray(_ONE_BITS)
+    floats = jax.lax.bitcast_convert_type(fb, jnp.float64) - 1.0
+    return jnp.maximum(lo, floats * (hi - lo) + lo)
+
+
+@functools.partial(jax.jit, static_argnums=(1,))
+def _normal(bits, shape):
+    """``jax.random.normal``: ``√2 erf⁻¹(u)``, u uniform in (-1, 1)."""
+    u = _uniform(bits, np.nextafter(-1.0, 0.0), 1.0, shape)
+    return jax.lax.mul(_SQRT2, jax.lax.erf_inv(u))
+
+
+@functools.partial(jax.jit, static_argnums=(3,))
+def _truncated_normal(bits, lower, upper, shape):
+    """``jax.random.truncated_normal``: the normal's inverse CDF of a uniform between the
+    bounds' CDFs, clipped inside the open interval."""
+    u = _uniform(bits, jax.lax.erf(lower / _SQRT2), jax.lax.erf(upper / _SQRT2), shape)
+    return jnp.clip(_SQRT2 * jax.lax.erf_inv(u),
+                    jax.lax.nextafter(jax.lax.stop_gradient(lower), jnp.asarray(np.inf)),
+                    jax.lax.nextafter(jax.lax.stop_gradient(upper), jnp.asarray(-np.inf)))
 
 
 def _salt(target: str) -> int:
@@ -178,6 +225,36 @@ def draw(dispersions, seed: int, i) -> dict[str, jax.Array]:
     key_i = jax.random.fold_in(jax.random.key(seed), i)
     return {d.target: d.sample(jax.random.fold_in(key_i, _salt(d.target)))
             for d in dispersions}
+
+
+def random_bits(dispersions, seed: int, idx) -> dict[str, np.ndarray | None]:
+    """The random bits behind the draws of the samples ``idx`` (B,): ``{target: uint64 (B,
+    *shape)}`` (zeros for ``fixed``), those :func:`draw` hashes for each, computed in numpy
+    (:mod:`sixdof_jax.batch.threefry`: no compile); :func:`from_bits` makes them the draws."""
+    from sixdof_jax.batch import threefry
+
+    idx = np.asarray(idx, dtype=np.int64)
+    if not threefry.available():  # another PRNG set up in JAX: its own bits, traced
+        return _jax_bits(tuple(dispersions), int(seed), idx)
+    key_i = threefry.fold_in(threefry.key(seed), idx)
+    return {d.target: np.zeros(idx.shape + d.shape, np.uint64) if d.dist == "fixed" else
+            threefry.random_bits64(threefry.fold_in(key_i, _salt(d.target)), d.shape)
+            for d in dispersions}
+
+
+def _jax_bits(dispersions, seed, idx):
+    def one(i):
+        key_i = jax.random.fold_in(jax.random.key(seed), i)
+        return {d.target: jax.random.bits(jax.random.fold_in(key_i, _salt(d.target)), d.shape,
+                                          jnp.uint64) for d in dispersions}
+
+    return {k: np.asarray(v) for k, v in jax.jit(jax.vmap(one))(jnp.asarray(idx)).items()}
+
+
+def from_bits(dispersions, bits: dict) -> dict[str, jax.Array]:
+    """The offsets δ from :func:`random_bits` (batched: ``{target: (B, *shape)}``), the numbers
+    ``vmap(draw)`` gives (``tests/batch/test_threefry.py``)."""
+    return {d.target: d.from_bits(bits[d.target]) for d in dispersions}
 
 
 def leaf(model, path: str):

@@ -182,7 +182,9 @@ def propagate_batch(model, x0, *, model_axes=None, x0_axes=0, devices=None, chun
     # a member hit the ground (statuses read back); traced, both run as one
     concrete = all_concrete((model, x0, dynamic))
     if concrete:  # on values: refuse a batch whose samples cannot fit, before compiling
-        member = _unflatten_like(x0, [v[0] if a == 0 else v
+        # one member's shapes (not x[0]: indexing an array compiles a program of its own)
+        member = _unflatten_like(x0, [jax.ShapeDtypeStruct(np.shape(v)[1:], v.dtype)
+                                      if a == 0 else v
                                       for v, a in zip(jax.tree.leaves(x0), x_axes)])
         check_saved_size(settings.n_steps, settings.save_every, sample_bytes(member),
                          batch=B + n_pad)
@@ -227,9 +229,17 @@ def _placed(trees, axes, devices):
     for tree, ax in zip(trees, axes):
         flat = jax.tree.leaves(tree)
         ax = [None] * len(flat) if ax is None else ax
-        out.append(_unflatten_like(tree, [jax.device_put(v, split if a == 0 else rep)
+        out.append(_unflatten_like(tree, [jax.device_put(_host(v), split if a == 0 else rep)
                                           for v, a in zip(flat, ax)]))
     return tuple(out)
+
+
+def _host(v):
+    """``v``, from the host when it is an array on one device: moving it to a mesh from
+    there is a copy, from the device a resharding program compiled for every shape."""
+    if isinstance(v, jax.Array) and len(v.sharding.device_set) == 1 and v.committed:
+        return np.asarray(v)
+    return v
 
 
 def _take(tree, axes, i, n):

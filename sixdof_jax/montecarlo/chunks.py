@@ -27,7 +27,7 @@ from sixdof_jax.batch import kept
 from sixdof_jax.batch.sharded import propagate_batch
 from sixdof_jax.montecarlo.outcomes import OUTCOMES, PEAKS, outcomes
 
-__all__ = ["run_chunk", "chunk_size", "balanced", "check_save_every", "input_columns",
+__all__ = ["run_chunk", "dispersed", "chunk_size", "balanced", "check_save_every", "input_columns",
            "spec_json", "dispersions_from_json", "MAX_CHUNK", "TRAJECTORY"]
 
 MAX_CHUNK = 2048  #: more samples per chunk gain little on a CPU and coarsen the progress bar
@@ -125,14 +125,34 @@ def _uncommitted(tree):
 
 
 @functools.partial(jax.jit, static_argnames=("disp", "targets"))
-def _prepare(idx, seed, model, x0, t0, *, disp, targets):
-    """Draws, dispersed model leaves and initial states of the samples ``idx``."""
-    def one(i):
-        d = disp_mod.draw(disp, seed, i)
-        m, x = disp_mod.apply(disp, model, x0, t0, d)
-        return d, {p: disp_mod.leaf(m, p) for p in targets}, x
+def _prepare(bits, model, x0, t0, *, disp, targets):
+    """Draws, dispersed model leaves and initial states of a chunk's samples, from their
+    random bits (:func:`~sixdof_jax.batch.dispersions.random_bits`, computed in numpy: the
+    program holds no random-number hash)."""
+    # the barrier keeps XLA from fusing the draws into their many users (copies of the
+    # inverse error function: the program compiled 1.6x longer than its two halves)
+    deltas = jax.lax.optimization_barrier(disp_mod.from_bits(disp, bits))
 
-    return jax.vmap(one)(idx)
+    def one(d):
+        m, x = disp_mod.apply(disp, model, x0, t0, d)
+        return {p: disp_mod.leaf(m, p) for p in targets}, x
+
+    changes, x = jax.vmap(one)(deltas)
+    return deltas, changes, x
+
+
+def _targets(disp) -> tuple[str, ...]:
+    """The dispersed model leaves (the ``initial.*`` quantities are the states')."""
+    return tuple(d.target for d in disp if not d.target.startswith("initial."))
+
+
+def dispersed(case, disp, seed: int, idx):
+    """``(deltas, changes, x0)`` of the samples ``idx`` (B,): the draws ``{target: (B,
+    ...)}``, the dispersed model leaves ``{path: (B, ...)}`` and initial states (batched);
+    the random bits in numpy, the rest one compiled program (kept, on the command line)."""
+    bits = disp_mod.random_bits(disp, seed, idx)
+    return _kept("prepare", _prepare, (bits, _uncommitted(case.model), _uncommitted(case.x0),
+                                       case.t0), disp=tuple(disp), targets=_targets(disp))
 
 
 def _axes(model, targets):
@@ -168,10 +188,9 @@ def _run_idx(case, disp, idx, seed, devices, save_every=None):
     (compiled once per structure and shape). The peaks are carried in the step loop
     (:data:`~sixdof_jax.montecarlo.outcomes.PEAKS`, at the case's ``save_every``); the
     trajectory is saved every ``save_every`` steps, or only its start and end."""
-    model, x0, t0 = _uncommitted(case.model), _uncommitted(case.x0), case.t0
-    targets = tuple(d.target for d in disp if not d.target.startswith("initial."))
-    deltas, changes, xb = _kept("prepare", _prepare, (jnp.asarray(idx), seed, model, x0, t0),
-                                disp=tuple(disp), targets=targets)
+    model, x0 = _uncommitted(case.model), _uncommitted(case.x0)
+    targets = _targets(disp)
+    deltas, changes, xb = dispersed(case, disp, seed, idx)
     if not any(d.target.startswith("initial.") for d in disp):
         # a batched leaf is needed: the nominal state, B times
         xb = jax.tree.map(lambda a: jnp.broadcast_to(a, (len(idx),) + a.shape), x0)
@@ -183,7 +202,7 @@ def _run_idx(case, disp, idx, seed, devices, save_every=None):
     if devices is not None:
         kw["devices"] = devices
     traj, peaks = propagate_batch(mb, xb, model_axes=_axes(model, targets), x0_axes=0, **kw)
-    outs = _kept("reduce", _reduce, (model, changes, traj, peaks, t0, x0), targets=targets)
+    outs = _kept("reduce", _reduce, (model, changes, traj, peaks, case.t0, x0), targets=targets)
     return deltas, outs, (traj if save_every is not None else None)
 
 

@@ -81,8 +81,7 @@ def test_the_chunks_draws_models_and_states_are_the_documented_ones(seed):
     targets = tuple(d.target for d in disp if not d.target.startswith("initial."))
     idx = jnp.asarray(np.r_[40:72, 1000003, 65536])
     ref = _reference_prepare(idx, seed, case.model, case.x0, case.t0, disp=disp, targets=targets)
-    got = chunks._prepare(idx, seed, case.model, case.x0, case.t0, disp=disp,
-                          targets=targets)
+    got = chunks.dispersed(case, disp, seed, np.asarray(idx))
     assert jax.tree.structure(got) == jax.tree.structure(ref)
     for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(got), jax.tree.leaves(ref)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b),

@@ -45,8 +45,7 @@ def _saved_reduction(case, disp, idx, seed):
     """The outcomes as the runner computed them before: the trajectory saved every
     save_every steps, the peaks searched over those saved samples (outcomes' own code)."""
     targets = tuple(d.target for d in disp if not d.target.startswith("initial."))
-    deltas, changes, xb = chunks._prepare(jax.numpy.asarray(idx), seed, case.model, case.x0,
-                                          case.t0, disp=tuple(disp), targets=targets)
+    deltas, changes, xb = chunks.dispersed(case, disp, seed, np.asarray(idx))
     axes = chunks._axes(case.model, targets)
     traj = propagate_batch(sj.replace(case.model, changes), xb, model_axes=axes, x0_axes=0,
                            dt=case.dt, n_steps=case.n_steps, save_every=case.save_every,
