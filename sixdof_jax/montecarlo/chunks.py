@@ -124,21 +124,22 @@ def _uncommitted(tree):
     return jax.tree.map(free, tree)
 
 
-@functools.partial(jax.jit, static_argnames=("disp", "targets"))
-def _prepare(bits, model, x0, t0, *, disp, targets):
-    """Draws, dispersed model leaves and initial states of a chunk's samples, from their
-    random bits (:func:`~sixdof_jax.batch.dispersions.random_bits`, computed in numpy: the
-    program holds no random-number hash)."""
-    # the barrier keeps XLA from fusing the draws into their many users (copies of the
-    # inverse error function: the program compiled 1.6x longer than its two halves)
-    deltas = jax.lax.optimization_barrier(disp_mod.from_bits(disp, bits))
+@functools.partial(jax.jit, static_argnames=("disp",))
+def _draws(bits, *, disp):
+    """A chunk's draws from their random bits (:func:`~sixdof_jax.batch.dispersions.
+    random_bits`, computed in numpy: the program holds no random-number hash)."""
+    return disp_mod.from_bits(disp, bits)
 
+
+@functools.partial(jax.jit, static_argnames=("disp", "targets"))
+def _prepare(deltas, model, x0, t0, *, disp, targets):
+    """The dispersed model leaves and initial states of a chunk's draws. A program of its
+    own: joined with :func:`_draws`, XLA compiled the two 1.5x longer than apart."""
     def one(d):
         m, x = disp_mod.apply(disp, model, x0, t0, d)
         return {p: disp_mod.leaf(m, p) for p in targets}, x
 
-    changes, x = jax.vmap(one)(deltas)
-    return deltas, changes, x
+    return jax.vmap(one)(deltas)
 
 
 def _targets(disp) -> tuple[str, ...]:
@@ -150,9 +151,12 @@ def dispersed(case, disp, seed: int, idx):
     """``(deltas, changes, x0)`` of the samples ``idx`` (B,): the draws ``{target: (B,
     ...)}``, the dispersed model leaves ``{path: (B, ...)}`` and initial states (batched);
     the random bits in numpy, the rest one compiled program (kept, on the command line)."""
-    bits = disp_mod.random_bits(disp, seed, idx)
-    return _kept("prepare", _prepare, (bits, _uncommitted(case.model), _uncommitted(case.x0),
-                                       case.t0), disp=tuple(disp), targets=_targets(disp))
+    disp = tuple(disp)
+    deltas = _kept("draws", _draws, (disp_mod.random_bits(disp, seed, idx),), disp=disp)
+    changes, x0 = _kept("prepare", _prepare, (deltas, _uncommitted(case.model),
+                                              _uncommitted(case.x0), case.t0),
+                        disp=disp, targets=_targets(disp))
+    return deltas, changes, x0
 
 
 def _axes(model, targets):
