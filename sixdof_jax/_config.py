@@ -8,9 +8,11 @@
                                  ``off`` or a directory (default ``~/.cache/sixdof_jax/jax``)
 ``SIXDOF_JAX_EXPORTED``          ``off`` keeps the ``sixdof`` command from keeping serialized
                                  programs beside that cache
+``SIXDOF_JAX_FAST_EXIT``         ``off`` gives the ``sixdof`` command the interpreter's
+                                 ordinary exit (:func:`sixdof_jax.cli.console`)
 =============================== ==========================================================
 
-The words ``off``, ``0``, ``no``, ``false`` and ``none`` (any case) mean off for all three.
+The words ``off``, ``0``, ``no``, ``false`` and ``none`` (any case) mean off for all four.
 The library itself reads none of them when it is imported: the values matter only to the
 calls named above.
 """
@@ -23,9 +25,9 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["OFF", "SMALL_LOOP_BYTES", "MAX_SMALL_LOOP_BYTES", "CACHE", "EXPORTED", "is_off",
-           "small_loop_bytes",
-           "cache_dir", "exported_enabled", "require_x64"]
+__all__ = ["OFF", "SMALL_LOOP_BYTES", "MAX_SMALL_LOOP_BYTES", "CACHE", "EXPORTED", "FAST_EXIT",
+           "is_off", "small_loop_bytes", "cache_dir", "exported_enabled", "fast_exit_enabled",
+           "require_x64"]
 
 #: the words that turn a setting off
 OFF = ("off", "0", "no", "false", "none")
@@ -33,6 +35,7 @@ OFF = ("off", "0", "no", "false", "none")
 SMALL_LOOP_BYTES = "SIXDOF_JAX_SMALL_LOOP_BYTES"
 CACHE = "SIXDOF_JAX_CACHE"
 EXPORTED = "SIXDOF_JAX_EXPORTED"
+FAST_EXIT = "SIXDOF_JAX_FAST_EXIT"
 
 #: bytes: a single trajectory's step loop touches ~20 KB, a batch of B about B times that, so
 #: one trajectory and small batches become one loop function; large batches stay kernels
@@ -90,6 +93,11 @@ def cache_dir(enabled: bool = True, environ: Mapping[str, str] = os.environ) -> 
 def exported_enabled(environ: Mapping[str, str] = os.environ) -> bool:
     """False when ``SIXDOF_JAX_EXPORTED`` is an off word."""
     return not is_off(environ.get(EXPORTED))
+
+
+def fast_exit_enabled(environ: Mapping[str, str] = os.environ) -> bool:
+    """False when ``SIXDOF_JAX_FAST_EXIT`` is an off word."""
+    return not is_off(environ.get(FAST_EXIT))
 
 
 def require_x64() -> None:

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "console", "COMMANDS"]
 
 #: subcommand name -> module in this package; each module has ``add_parser(sub)`` and
 #: ``main(args) -> int``. A new command is one module and one entry here.
@@ -79,5 +80,42 @@ def main(argv: list[str] | None = None) -> int:
             exported.settle()
 
 
+def console() -> None:
+    """The ``sixdof`` console script and ``python -m sixdof_jax.cli``: :func:`main`, then exit.
+
+    When nothing needs the interpreter's teardown, the process ends at once after flushing
+    (``os._exit``): every output is written, fsync'd and closed by then, and the teardown is
+    JAX's runtime freeing what the operating system frees anyway (0.25-0.5 s, docs/speed.md).
+    The ordinary exit is kept where an exit hook matters (:func:`_teardown_needed`)."""
+    rc = main()
+    if _teardown_needed():
+        sys.exit(rc)
+    if "jax" in sys.modules:  # what JAX's own exit hook waits for: the ordered effects
+        sys.modules["jax"].effects_barrier()
+    import logging
+
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
+def _teardown_needed() -> bool:
+    """Whether exit hooks or threads must run: MPI (mpi4py finalizes at exit), a coverage or
+    profiling tool (they write at exit), a non-daemon thread still running (the ordinary
+    exit joins it), or ``SIXDOF_JAX_FAST_EXIT=off``."""
+    import threading
+
+    from sixdof_jax import _config
+
+    if not _config.fast_exit_enabled():
+        return True
+    if any(m in sys.modules for m in ("mpi4py", "coverage", "cProfile", "pytest")):
+        return True
+    main_thread = threading.main_thread()
+    return any(t.is_alive() and not t.daemon and t is not main_thread
+               for t in threading.enumerate())
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -1,5 +1,3 @@
-import sys
+from sixdof_jax.cli import console
 
-from sixdof_jax.cli import main
-
-sys.exit(main())
+console()
