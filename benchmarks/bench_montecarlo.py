@@ -56,26 +56,27 @@ from sixdof_jax.montecarlo import chunks
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = "siad_2643_mc"
-_CHILD = ("import atexit, resource, sys\n"
-          "atexit.register(lambda: print('MAXRSS_KB', resource.getrusage(resource.RUSAGE_SELF)"
-          ".ru_maxrss, file=sys.stderr))\n"
-          "from sixdof_jax.cli import main\n"
-          "sys.exit(main(sys.argv[1:]))\n")
 
 
 def cli(args, cache: Path, **extra_env) -> tuple[float, float, str]:
-    """``sixdof ARGS`` in a child process: (wall s, peak RSS GiB, stdout)."""
+    """``sixdof ARGS`` in a child process, the console entry a user runs (``python -m
+    sixdof_jax.cli``): (wall s, peak RSS GiB from the child's own rusage, stdout)."""
     env = dict(os.environ, SIXDOF_JAX_CACHE=str(cache), **extra_env)
     env.pop("XLA_FLAGS", None)  # the command's own choice of devices, as a user gets it
     t = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", _CHILD, *args], env=env, capture_output=True,
-                         text=True, timeout=3600)
-    wall = time.perf_counter() - t
-    if out.returncode not in (0, 1):
-        raise RuntimeError(f"sixdof {' '.join(args)} failed ({out.returncode}):\n"
-                           f"{out.stderr[-3000:]}")
-    rss = [int(x.split()[1]) for x in out.stderr.splitlines() if x.startswith("MAXRSS_KB")]
-    return wall, (rss[-1] / (1 << 20) if rss else float("nan")), out.stdout
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        p = subprocess.Popen([sys.executable, "-m", "sixdof_jax.cli", *args], env=env,
+                             stdout=out, stderr=err, text=True)
+        _, status, usage = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    if p.returncode not in (0, 1):
+        raise RuntimeError(f"sixdof {' '.join(args)} failed ({p.returncode}):\n"
+                           f"{stderr[-3000:]}")
+    return wall, usage.ru_maxrss / (1 << 20), stdout
 
 
 def interleaved(fns, repeats: int) -> list[float]:

@@ -226,10 +226,11 @@ def statistics(table: dict[str, np.ndarray], *, percentiles=PERCENTILES,
         if v.size == 0:
             cols[k] = dict(n=0)
             continue
+        q = np.percentile(v, percentiles)  # one partition for all of them
         cols[k] = dict(n=int(v.size), mean=float(v.mean()),
                        std=float(v.std(ddof=1)) if v.size > 1 else 0.0,
                        min=float(v.min()), max=float(v.max()),
-                       percentiles={f"{p:g}": float(np.percentile(v, p)) for p in percentiles})
+                       percentiles={f"{p:g}": float(x) for p, x in zip(percentiles, q)})
     out["columns"] = cols
     hit = good & np.isfinite(table["impact_north_m"])
     which, sel = ("impact", hit) if hit.sum() >= 3 else ("final", good)

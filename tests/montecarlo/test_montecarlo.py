@@ -116,6 +116,11 @@ def test_statistics_converge_at_the_inverse_sqrt_rate(drop_case):
     N = groups * n_max
     assert abs(c["mean"]) < 4 * SIG_E * T_FALL / math.sqrt(N)
     assert abs(c["std"] / (SIG_E * T_FALL) - 1) < 4 / math.sqrt(2 * N)
+    from scipy.stats import norm  # the percentiles: the normal's quantiles, within 4 sigma of
+    for p, v in c["percentiles"].items():  # a sample quantile (sqrt(q(1-q)/N) / pdf)
+        q = float(p) / 100
+        spread = math.sqrt(q * (1 - q) / N) / norm.pdf(norm.ppf(q))
+        assert abs(v / (SIG_E * T_FALL) - norm.ppf(q)) < 4 * spread, (p, v)
     # the p ellipse holds a fraction p of the points (binomial spread ~0.002 at N = 32768)
     xy = np.stack([res.table["impact_north_m"], res.table["impact_east_m"]], axis=1)
     for e in st["footprint"]["ellipses"]:
