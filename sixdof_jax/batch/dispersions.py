@@ -46,7 +46,7 @@ from sixdof_jax.env.kinematics import euler_rel, initial_state
 from sixdof_jax.env.planet import R_EI, R_VE, ecef_to_geodetic
 from sixdof_jax.io.reader import CaseError, Table, typename
 
-__all__ = ["Dispersion", "DISTRIBUTIONS", "INITIAL", "draw", "random_bits", "from_bits",
+__all__ = ["Dispersion", "DISTRIBUTIONS", "INITIAL", "draw", "random_bits", "from_bits", "offsets",
            "apply", "aero_defaults", "parse_dispersions", "load_dispersions", "check_targets", "leaf"]
 
 DISTRIBUTIONS = ("normal", "uniform", "truncnormal", "fixed")
@@ -157,25 +157,36 @@ class Dispersion:
             return self.from_bits(jnp.zeros(self.shape, jnp.uint64))
         return self.from_bits(jax.random.bits(key, self.shape, jnp.uint64))
 
+    def params(self) -> dict[str, np.ndarray]:
+        """This distribution's parameters as float arrays (``mean`` 0 unless given): the
+        arguments of :func:`offsets`."""
+        return {k: np.asarray(getattr(self, k), dtype=float) for k in _PARAMS[self.dist]}
+
     def from_bits(self, bits) -> jax.Array:
-        """The draws of this dispersion from their random bits: ``bits`` ``uint64`` of shape
-        ``lead + shape`` (``jax.random.bits(key, shape, uint64)`` of each key) -> δ of the
-        same shape. The arithmetic of ``jax.random`` (``jax/_src/random/core.py``:
-        ``_uniform``, ``_normal_real``, ``_truncated_normal``) on those bits, so the numbers
-        are its draws (``fixed`` takes only the bits' shape)."""
-        shape, f = self.shape, lambda a: jnp.asarray(a, dtype=float)  # noqa: E731
-        if self.dist == "fixed":
-            return jnp.broadcast_to(f(self.value), jnp.shape(bits))
-        if self.dist == "uniform":
-            return _uniform(bits, f(self.lo), f(self.hi), shape)
-        mean, sigma = f(self.mean), f(self.sigma)
-        if self.dist == "normal":
-            return mean + sigma * _normal(bits, shape)
-        # truncnormal: a standard normal truncated to the bounds in sigma units
-        safe = jnp.where(sigma > 0, sigma, 1.0)
-        z = _truncated_normal(bits, (f(self.lo) - mean) / safe, (f(self.hi) - mean) / safe,
-                              shape)
-        return mean + sigma * z
+        """The draws of this dispersion from their random bits (:func:`offsets`)."""
+        return offsets(self.dist, self.shape, bits, self.params())
+
+
+def offsets(dist: str, shape: tuple[int, ...], bits, params: dict) -> jax.Array:
+    """Draws δ of a distribution from their random bits: ``bits`` ``uint64`` of shape
+    ``lead + shape`` (``jax.random.bits(key, shape, uint64)`` of each key) -> δ of the same
+    shape; ``params`` as :meth:`Dispersion.params` (arrays, or traced: one program serves
+    every quantity of a distribution and shape). The arithmetic of ``jax.random``
+    (``jax/_src/random/core.py``: ``_uniform``, ``_normal_real``, ``_truncated_normal``) on
+    those bits, so the numbers are its draws (``fixed`` takes only the bits' shape)."""
+    f = lambda a: jnp.asarray(a, dtype=float)  # noqa: E731
+    if dist == "fixed":
+        return jnp.broadcast_to(f(params["value"]), jnp.shape(bits))
+    if dist == "uniform":
+        return _uniform(bits, f(params["lo"]), f(params["hi"]), shape)
+    mean, sigma = f(params["mean"]), f(params["sigma"])
+    if dist == "normal":
+        return mean + sigma * _normal(bits, shape)
+    # truncnormal: a standard normal truncated to the bounds in sigma units
+    safe = jnp.where(sigma > 0, sigma, 1.0)
+    z = _truncated_normal(bits, (f(params["lo"]) - mean) / safe,
+                          (f(params["hi"]) - mean) / safe, shape)
+    return mean + sigma * z
 
 
 # jax.random's own pieces, jitted where it jits them: called outside a program, a jitted

@@ -124,17 +124,28 @@ def _uncommitted(tree):
     return jax.tree.map(free, tree)
 
 
+@functools.partial(jax.jit, static_argnames=("dist", "shape"))
+def _draw(bits, params, *, dist, shape):
+    """One quantity's draws from their random bits (:func:`~sixdof_jax.batch.dispersions.
+    random_bits`, computed in numpy: no program holds a random-number hash). One small
+    program per distribution and draw shape, the parameters its arguments: the SIAD set's 13
+    quantities are 3 programs to compile (one with all 13 compiled 2x longer)."""
+    return disp_mod.offsets(dist, shape, bits, params)
+
+
 @functools.partial(jax.jit, static_argnames=("disp",))
-def _draws(bits, *, disp):
-    """A chunk's draws from their random bits (:func:`~sixdof_jax.batch.dispersions.
-    random_bits`, computed in numpy: the program holds no random-number hash)."""
-    return disp_mod.from_bits(disp, bits)
+def _draw_constant(bits, *, disp):
+    """The draws of a truncated normal, its parameters constants of the program: XLA folds
+    the error function of its bounds at compile time, in arithmetic of its own, and the
+    draws are ``jax.random``'s only when that happens here too."""
+    (d,) = disp
+    return d.from_bits(bits)
 
 
 @functools.partial(jax.jit, static_argnames=("disp", "targets"))
 def _prepare(deltas, model, x0, t0, *, disp, targets):
     """The dispersed model leaves and initial states of a chunk's draws. A program of its
-    own: joined with :func:`_draws`, XLA compiled the two 1.5x longer than apart."""
+    own: joined with the draws, XLA compiled them 1.5x longer than apart."""
     def one(d):
         m, x = disp_mod.apply(disp, model, x0, t0, d)
         return {p: disp_mod.leaf(m, p) for p in targets}, x
@@ -152,7 +163,11 @@ def dispersed(case, disp, seed: int, idx):
     ...)}``, the dispersed model leaves ``{path: (B, ...)}`` and initial states (batched);
     the random bits in numpy, the rest one compiled program (kept, on the command line)."""
     disp = tuple(disp)
-    deltas = _kept("draws", _draws, (disp_mod.random_bits(disp, seed, idx),), disp=disp)
+    bits = disp_mod.random_bits(disp, seed, idx)
+    deltas = {d.target: _kept("draw", _draw_constant, (bits[d.target],), disp=(d,))
+              if d.dist == "truncnormal" else
+              _kept("draw", _draw, (bits[d.target], d.params()), dist=d.dist, shape=d.shape)
+              for d in disp}
     changes, x0 = _kept("prepare", _prepare, (deltas, _uncommitted(case.model),
                                               _uncommitted(case.x0), case.t0),
                         disp=disp, targets=_targets(disp))
@@ -176,8 +191,8 @@ def _kept(name, fn, args, **static):
     the command line keeps them."""
     if kept.directory() is None:
         return fn(*args, **static)
-    text = json.dumps({k: spec_json(v) if k == "disp" else list(v) for k, v in static.items()},
-                      sort_keys=True)
+    text = json.dumps({k: spec_json(v) if k == "disp" else v if isinstance(v, str) else list(v)
+                       for k, v in static.items()}, sort_keys=True)
     return kept.call(name, _bound(fn, tuple(sorted(static.items()))), args, text)
 
 

@@ -46,7 +46,7 @@ _CHILD = textwrap.dedent("""
     kept.enable(tmp / "kept")
     first = run()                        # exported and written
     files = {p.name.split("-")[0]: p for p in (tmp / "kept").iterdir()}
-    assert set(files) == {"prepare", "batch", "refine", "reduce"}, sorted(files)
+    assert set(files) == {"draw", "prepare", "batch", "refine", "reduce"}, sorted(files)
     assert (ref["status"] == 1).all(), ref["status"]  # ground impacts: the refinement ran
     n = len(exports)
     kept._CALLS.clear()                  # as a new process: read back, nothing traced

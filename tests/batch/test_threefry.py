@@ -96,6 +96,15 @@ def test_draws_from_numpy_bits_are_the_jax_random_draws(seed):
         assert r.shape == (len(idx),) + d.shape
         np.testing.assert_array_equal(np.asarray(got[d.target]), r, err_msg=d.target)
         np.testing.assert_array_equal(np.asarray(traced[d.target]), r, err_msg=d.target)
+    # the Monte Carlo chunk's programs: one per distribution and shape, the parameters their
+    # arguments (a truncated normal's are constants: XLA folds the erf of its bounds)
+    from sixdof_jax.montecarlo import chunks
+
+    for d in DISP:
+        got = (chunks._draw_constant(bits[d.target], disp=(d,)) if d.dist == "truncnormal"
+               else chunks._draw(bits[d.target], d.params(), dist=d.dist, shape=d.shape))
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(ref[d.target]),
+                                      err_msg=d.target)
     # one draw outside any program: jax.random's own pieces are jitted, so are ours
     one, ref1 = D.draw(DISP, seed, jnp.asarray(17)), _reference(seed, jnp.asarray(17))
     for d in DISP:
