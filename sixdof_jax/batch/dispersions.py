@@ -248,9 +248,16 @@ def random_bits(dispersions, seed: int, idx) -> dict[str, np.ndarray | None]:
     if not threefry.available():  # another PRNG set up in JAX: its own bits, traced
         return _jax_bits(tuple(dispersions), int(seed), idx)
     key_i = threefry.fold_in(threefry.key(seed), idx)
-    return {d.target: np.zeros(idx.shape + d.shape, np.uint64) if d.dist == "fixed" else
-            threefry.random_bits64(threefry.fold_in(key_i, _salt(d.target)), d.shape)
-            for d in dispersions}
+    drawn = [d for d in dispersions if d.dist != "fixed"]
+    # every quantity's key in one hash, and the bits of all quantities of one shape in one
+    keys = threefry.fold_in(key_i[:, None, :], np.array([_salt(d.target) for d in drawn]))
+    out = {d.target: np.zeros(idx.shape + d.shape, np.uint64) for d in dispersions
+           if d.dist == "fixed"}
+    for shape in dict.fromkeys(d.shape for d in drawn):
+        cols = [j for j, d in enumerate(drawn) if d.shape == shape]
+        bits = threefry.random_bits64(keys[:, cols], shape)  # (B, len(cols), *shape)
+        out.update({drawn[j].target: bits[:, c] for c, j in enumerate(cols)})
+    return {d.target: out[d.target] for d in dispersions}
 
 
 def _jax_bits(dispersions, seed, idx):
