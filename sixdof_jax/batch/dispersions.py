@@ -31,7 +31,6 @@ The ``[dispersions]`` case-file table (``docs/montecarlo.md``) is read by
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import zlib
 from typing import Any
@@ -41,13 +40,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from sixdof_jax._pytree import replace
+from sixdof_jax.batch.samplers import offsets
 from sixdof_jax.core.state import State
 from sixdof_jax.env.kinematics import euler_rel, initial_state
 from sixdof_jax.env.planet import R_EI, R_VE, ecef_to_geodetic
 from sixdof_jax.io.reader import CaseError, Table, typename
 
-__all__ = ["Dispersion", "DISTRIBUTIONS", "INITIAL", "draw", "random_bits", "from_bits", "offsets",
-           "apply", "aero_defaults", "parse_dispersions", "load_dispersions", "check_targets", "leaf"]
+__all__ = ["Dispersion", "DISTRIBUTIONS", "INITIAL", "draw", "random_bits", "from_bits",
+           "offsets", "apply", "aero_defaults", "parse_dispersions", "load_dispersions",
+           "check_targets", "leaf"]
 
 DISTRIBUTIONS = ("normal", "uniform", "truncnormal", "fixed")
 
@@ -165,62 +166,6 @@ class Dispersion:
     def from_bits(self, bits) -> jax.Array:
         """The draws of this dispersion from their random bits (:func:`offsets`)."""
         return offsets(self.dist, self.shape, bits, self.params())
-
-
-def offsets(dist: str, shape: tuple[int, ...], bits, params: dict) -> jax.Array:
-    """Draws δ of a distribution from their random bits: ``bits`` ``uint64`` of shape
-    ``lead + shape`` (``jax.random.bits(key, shape, uint64)`` of each key) -> δ of the same
-    shape; ``params`` as :meth:`Dispersion.params` (arrays, or traced: one program serves
-    every quantity of a distribution and shape). The arithmetic of ``jax.random``
-    (``jax/_src/random/core.py``: ``_uniform``, ``_normal_real``, ``_truncated_normal``) on
-    those bits, so the numbers are its draws (``fixed`` takes only the bits' shape)."""
-    f = lambda a: jnp.asarray(a, dtype=float)  # noqa: E731
-    if dist == "fixed":
-        return jnp.broadcast_to(f(params["value"]), jnp.shape(bits))
-    if dist == "uniform":
-        return _uniform(bits, f(params["lo"]), f(params["hi"]), shape)
-    mean, sigma = f(params["mean"]), f(params["sigma"])
-    if dist == "normal":
-        return mean + sigma * _normal(bits, shape)
-    # truncnormal: a standard normal truncated to the bounds in sigma units
-    safe = jnp.where(sigma > 0, sigma, 1.0)
-    z = _truncated_normal(bits, (f(params["lo"]) - mean) / safe,
-                          (f(params["hi"]) - mean) / safe, shape)
-    return mean + sigma * z
-
-
-# jax.random's own pieces, jitted where it jits them: called outside a program, a jitted
-# piece is fused (and rounded) as jax.random's is, op by op it would not be
-_SQRT2 = np.array(np.sqrt(2.0))
-_ONE_BITS = np.array(1.0).view(np.uint64)  # 1.0's bit pattern: exponent 0, mantissa 0
-
-
-@functools.partial(jax.jit, static_argnums=(3,))
-def _uniform(bits, lo, hi, shape):
-    """``jax.random.uniform``'s floats in [lo, hi) from 64 random bits each: 52 of them as
-    the mantissa of a number in [1, 2), less 1, scaled."""
-    lo = jnp.broadcast_to(jnp.asarray(lo, float), jnp.broadcast_shapes(jnp.shape(lo), shape))
-    hi = jnp.broadcast_to(jnp.asarray(hi, float), jnp.broadcast_shapes(jnp.shape(hi), shape))
-    fb = jax.lax.shift_right_logical(bits, jnp.asarray(np.uint64(12))) | jnp.asarray(_ONE_BITS)
-    floats = jax.lax.bitcast_convert_type(fb, jnp.float64) - 1.0
-    return jnp.maximum(lo, floats * (hi - lo) + lo)
-
-
-@functools.partial(jax.jit, static_argnums=(1,))
-def _normal(bits, shape):
-    """``jax.random.normal``: ``√2 erf⁻¹(u)``, u uniform in (-1, 1)."""
-    u = _uniform(bits, np.nextafter(-1.0, 0.0), 1.0, shape)
-    return jax.lax.mul(_SQRT2, jax.lax.erf_inv(u))
-
-
-@functools.partial(jax.jit, static_argnums=(3,))
-def _truncated_normal(bits, lower, upper, shape):
-    """``jax.random.truncated_normal``: the normal's inverse CDF of a uniform between the
-    bounds' CDFs, clipped inside the open interval."""
-    u = _uniform(bits, jax.lax.erf(lower / _SQRT2), jax.lax.erf(upper / _SQRT2), shape)
-    return jnp.clip(_SQRT2 * jax.lax.erf_inv(u),
-                    jax.lax.nextafter(jax.lax.stop_gradient(lower), jnp.asarray(np.inf)),
-                    jax.lax.nextafter(jax.lax.stop_gradient(upper), jnp.asarray(-np.inf)))
 
 
 def _salt(target: str) -> int:
