@@ -27,7 +27,7 @@ from sixdof_jax.batch import kept
 from sixdof_jax.batch.sharded import propagate_batch
 from sixdof_jax.montecarlo.outcomes import OUTCOMES, PEAKS, outcomes
 
-__all__ = ["run_chunk", "dispersed", "chunk_size", "balanced", "check_save_every", "input_columns",
+__all__ = ["run_chunk", "start_chunk", "collect_chunk", "dispersed", "chunk_size", "balanced", "check_save_every", "input_columns",
            "spec_json", "dispersions_from_json", "MAX_CHUNK", "TRAJECTORY"]
 
 MAX_CHUNK = 2048  #: more samples per chunk gain little on a CPU and coarsen the progress bar
@@ -259,12 +259,28 @@ def run_chunk(case, dispersions, seed: int, start: int, stop: int, *, size: int 
         ``{"sample": (n,), "d:<target>[...]": (n,), <outcome>: (n,)}``, and with
         ``save_every`` the columns ``traj:<name>`` of :data:`TRAJECTORY`.
     """
+    return collect_chunk(start_chunk(case, dispersions, seed, start, stop, size=size,
+                                     devices=devices, save_every=save_every))
+
+
+def start_chunk(case, dispersions, seed: int, start: int, stop: int, *,
+                size: int | None = None, devices=None, save_every: int | None = None):
+    """:func:`run_chunk` up to its programs' dispatch: what :func:`collect_chunk` turns into
+    the chunk's row once they have run (JAX runs them asynchronously, so a runner can start
+    the next chunk before it reads and saves this one)."""
     check_save_every(case, save_every)
     n = stop - start
     size = max(size or n, n)
     idx = np.arange(start, start + size, dtype=np.int64)
     idx[n:] = stop - 1  # padding repeats the last sample; trimmed below
-    deltas, outs, traj = _run_idx(case, dispersions, idx, seed, devices, save_every)
+    return (dispersions, start, stop) + _run_idx(case, dispersions, idx, seed, devices,
+                                                 save_every)
+
+
+def collect_chunk(started) -> dict[str, np.ndarray]:
+    """The row of a chunk :func:`start_chunk` dispatched (waits for its programs)."""
+    dispersions, start, stop, deltas, outs, traj = started
+    n = stop - start
     row = {"sample": np.arange(start, stop, dtype=np.int64)}
     for col, target, ix in input_columns(dispersions):
         row[col] = np.asarray(deltas[target])[(slice(0, n),) + ix]

@@ -42,7 +42,8 @@ from sixdof_jax._durable import atomic_write
 from sixdof_jax.batch import dispersions as disp_mod
 from sixdof_jax.montecarlo import plots as mc_plots  # `plots` is run's flag
 from sixdof_jax.config import use_compilation_cache
-from sixdof_jax.montecarlo.chunks import balanced, check_save_every, chunk_size, run_chunk
+from sixdof_jax.montecarlo.chunks import (balanced, check_save_every, chunk_size, collect_chunk,
+                                          start_chunk)
 from sixdof_jax.montecarlo.dask_runner import run_chunks_dask
 from sixdof_jax.montecarlo.manifest import (MANIFEST_VERSION, ChunkUnreadable, check_resume,
                                             load_chunk, load_valid_chunk, make_manifest,
@@ -76,6 +77,27 @@ def _csv_text(table: dict) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # the run
+
+
+def _run_local(case, dispersions, seed, bounds, todo, chunk, devices, save_every, finished):
+    """The chunks ``todo`` in this process, each dispatched before the one before it is read
+    and saved (``finished``): the host's share of a chunk (its random bits, reading the
+    results, writing the chunk file) overlaps the devices' run of the next. A chunk that ran
+    is saved even when starting the next one fails."""
+    pending = None
+    try:
+        for k in todo:
+            s, e = bounds[k]
+            started = (k, start_chunk(case, dispersions, seed, s, e, size=chunk,
+                                      devices=devices, save_every=save_every))
+            if pending is not None:
+                (k0, p), pending = pending, None
+                finished(k0, collect_chunk(p))
+            pending = started
+    finally:
+        if pending is not None:
+            (k0, p), pending = pending, None
+            finished(k0, collect_chunk(p))
 
 
 def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: int | None = None,
@@ -182,10 +204,8 @@ def run(case, dispersions, *, n_samples: int, seed: int, out_dir=None, chunk: in
             run_chunks_dask(scheduler, case, dispersions, seed, bounds, todo, chunk,
                             finished, timeout_s=timeout_s, save_every=save_every)
         else:
-            for k in todo:
-                s, e = bounds[k]
-                finished(k, run_chunk(case, dispersions, seed, s, e, size=chunk,
-                                      devices=devices, save_every=save_every))
+            _run_local(case, dispersions, seed, bounds, todo, chunk, devices, save_every,
+                       finished)
     finally:
         if bar is not None:
             bar.close()

@@ -143,14 +143,14 @@ def test_chunk_sizes_give_the_same_samples(drop_case):
 def test_stream_to_disk_interrupt_and_resume(drop_case, tmp_path, monkeypatch):
     full = mc.run(drop_case, DROP_DISP, n_samples=12, seed=3, chunk=5, progress=False).table
     out = tmp_path / "mc"
-    real = runner.run_chunk  # the name the runner calls
+    real = runner.start_chunk  # the name the runner calls
 
     def dies_on_the_third(case, disp, seed, start, stop, **kw):
         if start >= 10:
             raise KeyboardInterrupt
         return real(case, disp, seed, start, stop, **kw)
 
-    monkeypatch.setattr(runner, "run_chunk", dies_on_the_third)
+    monkeypatch.setattr(runner, "start_chunk", dies_on_the_third)
     with pytest.raises(KeyboardInterrupt):
         mc.run(drop_case, DROP_DISP, n_samples=12, seed=3, chunk=5, out_dir=out,
                progress=False)
@@ -164,7 +164,7 @@ def test_stream_to_disk_interrupt_and_resume(drop_case, tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="seed"):
         mc.run(drop_case, DROP_DISP, n_samples=12, seed=4, chunk=5, out_dir=out,
                resume=True, progress=False)
-    monkeypatch.setattr(runner, "run_chunk", real)
+    monkeypatch.setattr(runner, "start_chunk", real)
     res = mc.run(drop_case, DROP_DISP, n_samples=12, seed=3, chunk=5, out_dir=out,
                  resume=True, progress=False, plots=True)
     for k in full:

@@ -52,17 +52,17 @@ def full(tmp_path_factory):
 
 def _interrupted(tmp_path, case, disp, monkeypatch, n_chunks=2):
     """A run stopped after ``n_chunks`` chunks (as a crash would)."""
-    real = runner.run_chunk
+    real = runner.start_chunk
 
     def stop(case, disp, seed, start, stop, **kw):
         if start >= n_chunks * CHUNK:
             raise KeyboardInterrupt
         return real(case, disp, seed, start, stop, **kw)
 
-    monkeypatch.setattr(runner, "run_chunk", stop)
+    monkeypatch.setattr(runner, "start_chunk", stop)
     with pytest.raises(KeyboardInterrupt):
         _run(case, disp, tmp_path / "mc")
-    monkeypatch.setattr(runner, "run_chunk", real)
+    monkeypatch.setattr(runner, "start_chunk", real)
     return tmp_path / "mc"
 
 
