@@ -87,7 +87,11 @@ def console() -> None:
     (``os._exit``): every output is written, fsync'd and closed by then, and the teardown is
     JAX's runtime freeing what the operating system frees anyway (0.25-0.5 s, docs/speed.md).
     The ordinary exit is kept where an exit hook matters (:func:`_teardown_needed`)."""
-    rc = main()
+    try:
+        rc = main()
+    except BrokenPipeError:  # the reader left (`sixdof cases | head`): say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        rc = 1
     if _teardown_needed():
         sys.exit(rc)
     if "jax" in sys.modules:  # what JAX's own exit hook waits for: the ordered effects
@@ -95,8 +99,11 @@ def console() -> None:
     import logging
 
     logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (`sixdof ... | head`) or stream
+            pass
     os._exit(rc)
 
 

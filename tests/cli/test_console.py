@@ -64,3 +64,13 @@ def test_the_ordinary_exit_is_kept_where_it_matters(monkeypatch):
         stop.set()
         worker.join(5)
     assert not cli._teardown_needed()
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback(tmp_path):
+    p = subprocess.Popen([sys.executable, "-m", "sixdof_jax.cli", "cases", "--long"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         env=dict(os.environ, SIXDOF_JAX_CACHE=str(tmp_path)))
+    p.stdout.close()  # gone before the command writes (`| head` once it has its lines)
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 1
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
