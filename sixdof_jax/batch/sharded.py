@@ -237,7 +237,8 @@ def _placed(trees, axes, devices):
 def _host(v):
     """``v``, from the host when it is an array on one device: moving it to a mesh from
     there is a copy, from the device a resharding program compiled for every shape."""
-    if isinstance(v, jax.Array) and len(v.sharding.device_set) == 1 and v.committed:
+    if (isinstance(v, jax.Array) and len(v.sharding.device_set) == 1 and v.committed
+            and not v.aval.weak_type):  # numpy has no weak types: those go as they are
         return np.asarray(v)
     return v
 
