@@ -183,13 +183,20 @@ def draw(dispersions, seed: int, i) -> dict[str, jax.Array]:
             for d in dispersions}
 
 
-def random_bits(dispersions, seed: int, idx) -> dict[str, np.ndarray | None]:
+def random_bits(dispersions, seed: int, idx) -> dict[str, np.ndarray]:
     """The random bits behind the draws of the samples ``idx`` (B,): ``{target: uint64 (B,
     *shape)}`` (zeros for ``fixed``), those :func:`draw` hashes for each, computed in numpy
-    (:mod:`sixdof_jax.batch.threefry`: no compile); :func:`from_bits` makes them the draws."""
+    (:mod:`sixdof_jax.batch.threefry`: no compile); :func:`from_bits` makes them the draws.
+
+    Raises:
+        ValueError: ``idx`` not one-dimensional, or a seed outside [0, 2^63).
+    """
     from sixdof_jax.batch import threefry
 
     idx = np.asarray(idx, dtype=np.int64)
+    if idx.ndim != 1:
+        raise ValueError(f"idx must be one-dimensional (the sample indices), got shape "
+                         f"{idx.shape}")
     if not threefry.available():  # another PRNG set up in JAX: its own bits, traced
         return _jax_bits(tuple(dispersions), int(seed), idx)
     key_i = threefry.fold_in(threefry.key(seed), idx)

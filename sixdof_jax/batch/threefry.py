@@ -6,7 +6,7 @@ the Threefry hash lowers to a loop of twenty rounds per call, and a program with
 dispersed quantity took seconds to compile for milliseconds of work. The hash is integer
 arithmetic on ``uint32`` (additions modulo 2^32, rotations, exclusive or), so numpy gives the
 same bits with no compile at all; only the conversion of the bits to floats stays in a JAX
-program (:func:`sixdof_jax.batch.dispersions.from_bits`), so the draws are the same numbers.
+program (:func:`sixdof_jax.batch.samplers.offsets`), so the draws are the same numbers.
 
 What is reproduced (``jax/_src/random/threefry2x32.py``, jax's default implementation with
 ``jax_threefry_partitionable`` on, the default since jax 0.5):

@@ -27,8 +27,9 @@ from sixdof_jax.batch import kept
 from sixdof_jax.batch.sharded import propagate_batch
 from sixdof_jax.montecarlo.outcomes import OUTCOMES, PEAKS, outcomes
 
-__all__ = ["run_chunk", "start_chunk", "collect_chunk", "dispersed", "chunk_size", "balanced", "check_save_every", "input_columns",
-           "spec_json", "dispersions_from_json", "MAX_CHUNK", "TRAJECTORY"]
+__all__ = ["run_chunk", "start_chunk", "collect_chunk", "dispersed", "chunk_size", "balanced",
+           "check_save_every", "input_columns", "spec_json", "dispersions_from_json",
+           "MAX_CHUNK", "TRAJECTORY"]
 
 MAX_CHUNK = 2048  #: more samples per chunk gain little on a CPU and coarsen the progress bar
 
@@ -161,7 +162,8 @@ def _targets(disp) -> tuple[str, ...]:
 def dispersed(case, disp, seed: int, idx):
     """``(deltas, changes, x0)`` of the samples ``idx`` (B,): the draws ``{target: (B,
     ...)}``, the dispersed model leaves ``{path: (B, ...)}`` and initial states (batched);
-    the random bits in numpy, the rest one compiled program (kept, on the command line)."""
+    the random bits in numpy, then the draw programs (:func:`_draw`) and the dispersion's
+    (:func:`_prepare`), kept on the command line."""
     disp = tuple(disp)
     bits = disp_mod.random_bits(disp, seed, idx)
     deltas = {d.target: _kept("draw", _draw_constant, (bits[d.target],), disp=(d,))

@@ -161,8 +161,8 @@ def outcomes(model, traj, *, t0, x0_nominal, model_axes=None, peaks=None):
         t0: the start time [s].
         x0_nominal: the nominal initial state (unbatched): the origin of north/east.
         model_axes: ``vmap`` ``in_axes`` of ``model`` (``None``: shared).
-        peaks: the accumulator of :data:`PEAKS` carried in the step loop, batched (B,),
-            (:class:`Peaks`); ``None``: the peaks taken from the saved samples.
+        peaks: the accumulator of :data:`PEAKS` carried in the step loop (:class:`Peaks`,
+            each leaf (B,)); ``None``: the peaks taken from the saved samples.
 
     Returns:
         ``{column: (B,) array}`` in :data:`OUTCOMES` order.

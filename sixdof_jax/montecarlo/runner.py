@@ -83,7 +83,8 @@ def _run_local(case, dispersions, seed, bounds, todo, chunk, devices, save_every
     """The chunks ``todo`` in this process, each dispatched before the one before it is read
     and saved (``finished``): the host's share of a chunk (its random bits, reading the
     results, writing the chunk file) overlaps the devices' run of the next. A chunk that ran
-    is saved even when starting the next one fails."""
+    is saved even when starting the next one fails. With ``save_every`` (trajectories kept,
+    the chunk sized to the memory budget) one chunk at a time: two would need twice it."""
     pending = None
     try:
         for k in todo:
@@ -94,6 +95,9 @@ def _run_local(case, dispersions, seed, bounds, todo, chunk, devices, save_every
                 (k0, p), pending = pending, None
                 finished(k0, collect_chunk(p))
             pending = started
+            if save_every is not None:
+                (k0, p), pending = pending, None
+                finished(k0, collect_chunk(p))
     finally:
         if pending is not None:
             (k0, p), pending = pending, None

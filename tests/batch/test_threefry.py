@@ -124,3 +124,10 @@ def test_another_prng_falls_back_to_jax_bits(monkeypatch):
     got = jax.jit(lambda b: D.from_bits(DISP, b))(bits)
     for d in DISP:
         np.testing.assert_array_equal(np.asarray(got[d.target]), np.asarray(ref[d.target]))
+
+
+def test_sample_indices_must_be_a_vector_and_seeds_in_range():
+    with pytest.raises(ValueError, match="one-dimensional"):
+        D.random_bits(DISP, 0, np.zeros((2, 2), np.int64))
+    with pytest.raises(ValueError, match="seed must be in"):
+        D.random_bits(DISP, 2**63, np.arange(3))
