@@ -29,7 +29,7 @@ from sixdof_jax.core.vehicle import Vehicle, VehicleError
 from sixdof_jax.env import wind as _wind
 from sixdof_jax.env.atmosphere import Atmosphere
 from sixdof_jax.env.planet import G0, Planet
-from sixdof_jax.io.reader import DEG, FT_M, SLUG_FT2, SLUG_KG, Table, f64, typename
+from sixdof_jax.io.reader import DEG, FT_M, SLUG_FT2, SLUG_KG, Table, f64
 from sixdof_jax.io.range_terms import RANGE_CASE_KEYS, range_terms
 
 __all__ = ["register", "registered", "build", "vehicle", "aero", "integration", "initial",
@@ -285,12 +285,10 @@ def _aero_surrogate(t: Table):
 
     name = t.string("name", choices=tuple(SURROGATES))
     sur = _aero.Surrogate.default(name)
-    over = t.data.get("params", {})
-    if not isinstance(over, dict):
-        raise t.error("params", f"must be an inline table of parameter overrides, got "
-                                f"{typename(over)}")
+    pt = (t.table("params", "an inline table of parameter overrides")
+          or Table(t.source, f"{t.name}.params", {}))
+    over = pt.data
     fields = type(sur.params)._fields
-    pt = Table(t.source, f"{t.name}.params", over)
     pt.allow(fields, context=f" for surrogate {name!r}")
     changes = {}
     for k in over:

@@ -103,10 +103,7 @@ def coupling(t: Table, *, freeze_default: str, model, x0, t0: float):
         if not t.has("schedule"):
             raise t.error("schedule", "missing required table [coupling.schedule] (t_s, levels): "
                                       "the jets' open-loop command")
-        st = t.data["schedule"]
-        if not isinstance(st, dict):
-            raise t.error("schedule", f"must be a table, got {typename(st)}")
-        sched = _schedule(Table(t.source, f"{t.name}.schedule", st), jets.n)
+        sched = _schedule(t.table("schedule"), jets.n)
     else:
         for key in ("schedule", "p0_init_Pa", "jet_gamma", "K_F", "K_M"):
             if t.has(key):

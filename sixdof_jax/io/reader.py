@@ -84,6 +84,20 @@ class Table:
     def has(self, key: str) -> bool:
         return key in self.data
 
+    def table(self, key: str, form: str = "a table") -> "Table | None":
+        """The sub-table ``key`` as a :class:`Table` named ``[name.key]``, or ``None`` when it
+        is absent.
+
+        Raises:
+            CaseError: the value is not a table (``form`` says what is accepted).
+        """
+        if key not in self.data:
+            return None
+        v = self.data[key]
+        if not isinstance(v, dict):
+            raise self.error(key, f"must be {form}, got {typename(v)}")
+        return Table(self.source, f"{self.name}.{key}", v)
+
     def string(self, key, *, default=None, choices=None):
         if key not in self.data:
             if default is None:

@@ -62,11 +62,8 @@ def parse_target(data: dict, source: str = "<case>") -> TargetTable:
     if max_it is not None and max_it < 1:
         raise t.error("max_iterations", f"must be a positive integer, got {max_it!r}")
     origin = None
-    if t.has("origin"):
-        if not isinstance(t.data["origin"], dict):
-            raise t.error("origin", f"must be an inline table {{lat_deg, lon_deg, alt_m}}, "
-                                    f"got {typename(t.data['origin'])}")
-        o = Table(source, "target.origin", t.data["origin"])
+    o = t.table("origin", "an inline table {lat_deg, lon_deg, alt_m}")
+    if o is not None:
         o.allow(["lat_deg", "lon_deg", "alt_m"])
         origin = (o.number("lat_deg", required=True, lo=-90.0, hi=90.0),
                   o.number("lon_deg", required=True), o.number("alt_m", default=0.0))
@@ -89,11 +86,8 @@ def parse_target(data: dict, source: str = "<case>") -> TargetTable:
             aggregate=ct.string("aggregate", default="ks"),
             rho=ct.number("rho", default=50.0, positive=True), where=ct.where()))
     cost = None
-    if t.has("cost"):
-        if not isinstance(t.data["cost"], dict):
-            raise t.error("cost", f"must be a table ([target.cost]), got "
-                                  f"{typename(t.data['cost'])}")
-        kt = Table(source, "target.cost", t.data["cost"])
+    kt = t.table("cost", "a table ([target.cost])")
+    if kt is not None:
         kt.allow(COST_KEYS)
         m = kt.data.get("maximize", False)
         if not isinstance(m, bool):
