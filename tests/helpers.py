@@ -159,3 +159,18 @@ def richardson(ev, z0, j, h):
         e[j] = step
         return (ev.f(z0 + e)[1] - ev.f(z0 - e)[1]) / (2 * step)
     return (4 * d(h / 2) - d(h)) / 3
+
+
+def short_rcs_case(tmp_path):
+    """The shipped ``anf_rcs_pulse`` coupled case cut to 3 steps, 2 history steps and k = 2,
+    written to ``tmp_path / "short.toml"``: each replaced text must occur exactly once."""
+    from sixdof_jax.io.case import case_path
+
+    text = case_path("anf_rcs_pulse").read_text()
+    for old, new in (("n_steps = 60", "n_steps = 3"), ("n_hist = 8", "n_hist = 2"),
+                     ("\nk = 4 ", "\nk = 2 ")):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path = tmp_path / "short.toml"
+    path.write_text(text)
+    return path

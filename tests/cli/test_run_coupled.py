@@ -15,18 +15,13 @@ import pytest
 
 from sixdof_jax.cli import main as cli_main
 from sixdof_jax.io.case import case_path
+from tests.helpers import short_rcs_case
 
 
 def test_sixdof_run_of_a_coupled_case_writes_its_outputs(tmp_path, capsys):
     with open(case_path("anf_rcs_pulse"), "rb") as fh:
         data = tomllib.load(fh)
-    text = case_path("anf_rcs_pulse").read_text()
-    for old, new in (("n_steps = 60", "n_steps = 3"), ("n_hist = 8", "n_hist = 2"),
-                     ("\nk = 4 ", "\nk = 2 ")):
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    path = tmp_path / "short.toml"
-    path.write_text(text)
+    path = short_rcs_case(tmp_path)
     rc = cli_main(["run", str(path), "--out", str(tmp_path / "out"), "--no-cache"])
     out = capsys.readouterr().out
     assert rc == 0, out

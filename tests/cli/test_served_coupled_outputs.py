@@ -14,18 +14,7 @@ import pytest
 
 from oracles.coordinator import ServerProcess
 from sixdof_jax.cli import main as cli_main
-from sixdof_jax.io.case import case_path
-
-
-def _short_case(tmp_path):
-    text = case_path("anf_rcs_pulse").read_text()
-    for old, new in (("n_steps = 60", "n_steps = 3"), ("n_hist = 8", "n_hist = 2"),
-                     ("\nk = 4 ", "\nk = 2 ")):
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    path = tmp_path / "short.toml"
-    path.write_text(text)
-    return path
+from tests.helpers import short_rcs_case
 
 
 def _read(path):
@@ -37,7 +26,7 @@ def _read(path):
 @pytest.mark.slow  # two compiled coupled runs and a server (~40 s)
 def test_served_coupled_run_writes_the_jets_and_pose_files_of_the_in_process_run(tmp_path,
                                                                                  capsys):
-    path = _short_case(tmp_path)
+    path = short_rcs_case(tmp_path)
     rc = cli_main(["run", str(path), "--out", str(tmp_path / "local"), "--no-cache",
                    "--cfd-pose"])
     assert rc == 0, capsys.readouterr()
